@@ -1,0 +1,107 @@
+"""Wire format of the state packets both sides exchange (version 1).
+
+Little-endian, 140 bytes::
+
+    offset size  field
+    0      2     magic  b"TW"
+    2      1     version (1)
+    3      1     kind (1 = master state, 2 = slave state)
+    4      4     run tag: CRC-32 of the run id (u32)
+    8      8     sequence number (u64, starts at 0, +1 per tick)
+    16     8     send time [s] on the run's clock (f64)
+    24     112   14 x f64: q(2) [rad], dq(2) [rad/s], x(2) [m], dx(2) [m/s],
+                 ddx(2) [m/s^2], f_meas(2) [N], f_est(2) [N]
+    136    4     CRC-32 of bytes 0..135 (u32)
+
+``decode`` either returns a fully checked message or raises ``CodecError``
+whose ``reason`` is one short word, so receivers can count rejections.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from typing import NamedTuple
+
+from common.arm import Vec2
+
+MAGIC = b"TW"
+VERSION = 1
+KIND_MASTER = 1
+KIND_SLAVE = 2
+KINDS = (KIND_MASTER, KIND_SLAVE)
+
+_BODY = struct.Struct("<2sBBIQd14d")
+_CRC = struct.Struct("<I")
+SIZE = _BODY.size + _CRC.size
+
+
+class CodecError(ValueError):
+    """A packet that must not be used. ``reason`` is a counter key."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(f"{reason}: {message}")
+        self.reason = reason
+
+
+class StateMsg(NamedTuple):
+    """One side's state as sent at ``t`` (fields as in the module docstring)."""
+
+    kind: int
+    seq: int
+    t: float
+    q: Vec2
+    dq: Vec2
+    x: Vec2
+    dx: Vec2
+    ddx: Vec2
+    f_meas: Vec2
+    f_est: Vec2
+    run_tag: int = 0
+
+
+def run_tag(run_id: str) -> int:
+    """The u32 tag of a run id carried in every packet."""
+    return zlib.crc32(run_id.encode("utf-8"))
+
+
+def encode(m: StateMsg) -> bytes:
+    """Serialize ``m``; raises CodecError on values that cannot be sent."""
+    if m.kind not in KINDS:
+        raise CodecError("bad_kind", f"kind {m.kind!r} is not one of {KINDS}")
+    if not 0 <= m.seq < 2**64:
+        raise CodecError("bad_seq", f"sequence number {m.seq!r} out of u64 range")
+    body = _BODY.pack(
+        MAGIC, VERSION, m.kind, m.run_tag, m.seq, m.t, *m.q, *m.dq, *m.x, *m.dx, *m.ddx, *m.f_meas, *m.f_est
+    )
+    return body + _CRC.pack(zlib.crc32(body))
+
+
+def decode(data: bytes) -> StateMsg:
+    """Parse and check a packet; raise CodecError(reason) on anything wrong."""
+    n = len(data)
+    if n < SIZE:
+        raise CodecError("truncated", f"{n} bytes, expected {SIZE}")
+    if n > SIZE:
+        raise CodecError("oversized", f"{n} bytes, expected {SIZE}")
+    if data[:2] != MAGIC:
+        raise CodecError("bad_magic", f"magic {bytes(data[:2])!r}, expected {MAGIC!r}")
+    if data[2] != VERSION:
+        raise CodecError("bad_version", f"version {data[2]}, this build speaks {VERSION}")
+    (crc,) = _CRC.unpack_from(data, _BODY.size)
+    if zlib.crc32(data[: _BODY.size]) != crc:
+        raise CodecError("bad_checksum", "CRC-32 mismatch")
+    f = _BODY.unpack_from(data)
+    kind = f[2]
+    if kind not in KINDS:
+        raise CodecError("bad_kind", f"kind {kind}, expected one of {KINDS}")
+    v = f[6:]
+    # Fast path: a finite sum means every term is finite; otherwise look closer
+    # (a sum of huge finite values may overflow without any term being bad).
+    if not math.isfinite(sum(v) + f[5]) and not all(math.isfinite(x) for x in (f[5], *v)):
+        raise CodecError("non_finite", "NaN or infinite value in the packet")
+    return StateMsg(
+        kind, f[4], f[5], (v[0], v[1]), (v[2], v[3]), (v[4], v[5]), (v[6], v[7]),
+        (v[8], v[9]), (v[10], v[11]), (v[12], v[13]), f[3],
+    )  # fmt: skip

@@ -1,0 +1,223 @@
+"""One TOML file into frozen dataclasses, validated, with errors that name the key.
+
+``load(path)`` / ``from_toml(text)`` / ``from_dict(d)`` build a ``Config``;
+``to_toml(cfg)`` writes the full config back as TOML that loads unchanged.
+Every section is a dataclass owned by the module that uses it; this module
+only composes them and converts types. Unknown keys, wrong types, wrong
+lengths and out-of-range values raise ``ConfigError("section.key: why")``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from common.channel import LinkParams
+from common.controller import ControllerParams, PidParams
+from common.dob import DobParams
+from common.fuzzy import AdaptiveParams
+from common.impedance import ImpedanceParams
+from common.plant import DisturbanceParams
+from common.scenario import PathParams
+from common.side import CouplingParams, SideParams
+
+
+class ConfigError(ValueError):
+    """A configuration problem; the message starts with the dotted key."""
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Loop rate and run length: dt [s], duration [s]; divergence bounds."""
+
+    dt: float = 0.001
+    duration: float = 20.0
+    plant_substeps: int = 1
+    max_joint_speed: float = 50.0  # rad/s: beyond it the run is declared diverged
+    max_task_error: float = 2.0  # m: |x - x_d| beyond it the run is declared diverged
+
+    def __post_init__(self) -> None:
+        if not 1e-5 <= self.dt <= 0.1:
+            raise ValueError(f"dt: must be in [1e-5, 0.1] s, got {self.dt!r}")
+        if not self.duration > 0.0:
+            raise ValueError(f"duration: must be > 0 s, got {self.duration!r}")
+        if self.plant_substeps < 1:
+            raise ValueError(f"plant_substeps: must be >= 1, got {self.plant_substeps!r}")
+        for name in ("max_joint_speed", "max_task_error"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class ChannelParams:
+    """Both directions of the channel: master-to-slave and slave-to-master."""
+
+    m2s: LinkParams = field(default_factory=LinkParams)
+    s2m: LinkParams = field(default_factory=LinkParams)
+
+
+def _slave_default() -> SideParams:
+    return SideParams(disturbance=DisturbanceParams(constant=(1.0, 1.0)))
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole run. Defaults are the paper's where it prints them, SPEC's elsewhere."""
+
+    sim: SimParams = field(default_factory=SimParams)
+    path: PathParams = field(default_factory=PathParams)
+    coupling: CouplingParams = field(default_factory=CouplingParams)
+    impedance: ImpedanceParams = field(default_factory=ImpedanceParams)
+    anfis: AdaptiveParams = field(default_factory=AdaptiveParams)
+    rbf: AdaptiveParams = field(default_factory=AdaptiveParams)
+    dob: DobParams = field(default_factory=DobParams)
+    pid: PidParams = field(default_factory=PidParams)
+    master: SideParams = field(default_factory=SideParams)
+    slave: SideParams = field(default_factory=_slave_default)
+    channel: ChannelParams = field(default_factory=ChannelParams)
+
+    def controller_params(self) -> ControllerParams:
+        return ControllerParams(self.impedance, self.anfis, self.rbf, self.dob, self.pid)
+
+
+# ---------------------------------------------------------------- loading
+
+
+def _convert(tp: Any, value: Any, key: str, default: Any) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
+        return _build(tp, value, key, default)
+    if origin is Literal:
+        options = typing.get_args(tp)
+        if value not in options:
+            raise ConfigError(f"{key}: must be one of {', '.join(map(repr, options))}, got {value!r}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{key}: expected a list of {len(args)} numbers, got {value!r}")
+        if len(value) != len(args):
+            raise ConfigError(f"{key}: expected {len(args)} values, got {len(value)}")
+        return tuple(_convert(a, v, f"{key}[{i}]", None) for i, (a, v) in enumerate(zip(args, value)))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: must be finite, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{key}: unsupported type {tp!r}")  # a bug in a dataclass, not in the file
+
+
+def _build(cls: type, data: dict[str, Any], prefix: str, default: Any) -> Any:
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    for k in data:
+        if k not in names:
+            where = f"{prefix}.{k}" if prefix else k
+            raise ConfigError(f"{where}: unknown key (known here: {', '.join(names)})")
+    base = default if default is not None else cls()
+    kwargs = {}
+    for name in names:
+        key = f"{prefix}.{name}" if prefix else name
+        current = getattr(base, name)
+        if name in data:
+            kwargs[name] = _convert(hints[name], data[name], key, current)
+        else:
+            kwargs[name] = current
+    try:
+        return cls(**kwargs)
+    except ValueError as err:
+        if isinstance(err, ConfigError):
+            raise
+        raise ConfigError(f"{prefix}.{err}" if prefix else str(err)) from None
+
+
+def from_dict(data: dict[str, Any]) -> Config:
+    """Build and validate a Config from nested dicts (missing keys take defaults)."""
+    return _build(Config, data, "", None)
+
+
+def from_toml(text: str, source: str = "<config>") -> Config:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{source}: not valid TOML: {err}") from None
+    return from_dict(data)
+
+
+def load(path: str | Path | None) -> Config:
+    """Load a TOML file, or the defaults for None."""
+    if path is None:
+        return Config()
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as err:
+        raise ConfigError(f"{p}: cannot read config: {err.strerror}") from None
+    return from_toml(text, str(p))
+
+
+# ---------------------------------------------------------------- dumping
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """Nested plain dicts (tuples as lists), JSON- and TOML-ready."""
+
+    def conv(v: Any) -> Any:
+        if dataclasses.is_dataclass(v):
+            return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, tuple):
+            return [conv(x) for x in v]
+        return v
+
+    return conv(cfg)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)  # repr round-trips exactly and is valid TOML for finite floats
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def to_toml(cfg: Config) -> str:
+    """The full config as TOML; ``from_toml(to_toml(c)) == c``."""
+    lines: list[str] = []
+
+    def table(name: str, d: dict[str, Any]) -> None:
+        scalars = {k: v for k, v in d.items() if not isinstance(v, dict)}
+        if name:
+            lines.append(f"\n[{name}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
+        for k, v in d.items():
+            if isinstance(v, dict):
+                table(f"{name}.{k}" if name else k, v)
+
+    table("", to_dict(cfg))
+    return "\n".join(lines).lstrip("\n") + "\n"

@@ -1,0 +1,89 @@
+"""The target impedance H de2 + B de + K e = f_ext on e = x - x_d (SPEC section 4).
+
+H, B, K are diagonal, so each task axis is an independent 2nd-order system.
+``IdealResponse`` integrates it exactly under a zero-order-held force (the
+discretization comes from ``scipy.signal.cont2discrete``): the controllers use
+it as their reference (PID baseline) and the metrics use it to define the
+impedance error, so both mean the same thing by "the ideal response".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import cont2discrete
+
+from common.arm import Vec2
+
+
+@dataclass(frozen=True)
+class ImpedanceParams:
+    """Diagonals of H [kg], B [N s/m] and K [N/m], each (2,)."""
+
+    H: tuple[float, float] = (1.0, 1.0)
+    B: tuple[float, float] = (10.0, 10.0)
+    K: tuple[float, float] = (100.0, 100.0)
+
+    def __post_init__(self) -> None:
+        for name in ("H", "B", "K"):
+            v = getattr(self, name)
+            if not all(x > 0.0 for x in v):
+                raise ValueError(f"{name}: every diagonal entry must be > 0, got {list(v)!r}")
+
+    def command(self, e: Vec2, de: Vec2, f: Vec2) -> Vec2:
+        """Error acceleration H^-1 (f - B de - K e), (2,) [m/s^2]."""
+        h, b, k = self.H, self.B, self.K
+        return ((f[0] - b[0] * de[0] - k[0] * e[0]) / h[0], (f[1] - b[1] * de[1] - k[1] * e[1]) / h[1])
+
+    def state_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """A (4, 4) and Bm (4, 2) of E' = A E + Bm u with E = [e; de] (SPEC 4.4)."""
+        hinv = np.diag([1.0 / h for h in self.H])
+        a = np.zeros((4, 4))
+        a[:2, 2:] = np.eye(2)
+        a[2:, :2] = -hinv @ np.diag(self.K)
+        a[2:, 2:] = -hinv @ np.diag(self.B)
+        bm = np.zeros((4, 2))
+        bm[2:, :] = hinv
+        return a, bm
+
+
+class IdealResponse:
+    """Exact ZOH integration of the target impedance error dynamics.
+
+    State per axis: (e [m], de [m/s]); ``step(f)`` holds the force ``f`` (2,) [N]
+    over one period ``dt`` [s].
+    """
+
+    def __init__(self, params: ImpedanceParams, dt: float, e0: Vec2, de0: Vec2) -> None:
+        self._ad: list[tuple[float, float, float, float]] = []
+        self._bd: list[tuple[float, float]] = []
+        for i in range(2):
+            a = np.array([[0.0, 1.0], [-params.K[i] / params.H[i], -params.B[i] / params.H[i]]])
+            b = np.array([[0.0], [1.0 / params.H[i]]])
+            ad, bd, *_ = cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), dt, method="zoh")
+            self._ad.append((float(ad[0, 0]), float(ad[0, 1]), float(ad[1, 0]), float(ad[1, 1])))
+            self._bd.append((float(bd[0, 0]), float(bd[1, 0])))
+        self.e = [float(e0[0]), float(e0[1])]
+        self.de = [float(de0[0]), float(de0[1])]
+
+    def step(self, f: Vec2) -> None:
+        """Advance one period under the held force ``f`` (2,) [N]."""
+        for i in range(2):
+            ad, bd = self._ad[i], self._bd[i]
+            e, de = self.e[i], self.de[i]
+            self.e[i] = ad[0] * e + ad[1] * de + bd[0] * f[i]
+            self.de[i] = ad[2] * e + ad[3] * de + bd[1] * f[i]
+
+
+def ideal_error_trajectory(params: ImpedanceParams, dt: float, e0: Vec2, de0: Vec2, f: np.ndarray) -> np.ndarray:
+    """Ideal error e_k, shape (N, 2) [m], for held forces ``f`` (N, 2) [N].
+
+    Row k is the ideal error at sample k, before force row k acts.
+    """
+    resp = IdealResponse(params, dt, e0, de0)
+    out = np.empty((len(f), 2))
+    for k in range(len(f)):
+        out[k, 0], out[k, 1] = resp.e
+        resp.step((float(f[k, 0]), float(f[k, 1])))
+    return out

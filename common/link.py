@@ -1,0 +1,55 @@
+"""One channel direction on simulated time: the impairment model plus an in-flight queue.
+
+The offline simulator uses it as the channel; the channel process schedules
+the same ``impair`` decisions against the wall clock instead.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections import Counter
+
+import numpy as np
+
+from common.channel import LinkParams, impair
+
+
+class SimLink:
+    """Packets in flight, released in delivery-time order (ties: send order)."""
+
+    def __init__(self, params: LinkParams, rng: np.random.Generator) -> None:
+        self.params = params
+        self.rng = rng
+        self._heap: list[tuple[float, int, bytes]] = []
+        self._n = 0
+        self.sent = 0
+        self.delivered = 0
+        self.dropped: Counter[str] = Counter()
+        self.delays: list[float] = []  # applied delay of every packet not lost [s]
+        self.send_times: list[float] = []  # when each of those was sent [s]
+
+    def send(self, packet: bytes, now: float) -> None:
+        """Hand a packet to the channel at ``now`` [s]."""
+        self.sent += 1
+        at = impair(packet, now, self.rng, self.params)
+        if at is None:
+            self.dropped["loss"] += 1
+            return
+        self.delays.append(at - now)
+        self.send_times.append(now)
+        heapq.heappush(self._heap, (at, self._n, packet))
+        self._n += 1
+
+    def deliver(self, now: float) -> list[tuple[float, bytes]]:
+        """Pop every packet due by ``now`` [s]: (delivery time, bytes), in order."""
+        out = []
+        heap = self._heap
+        while heap and heap[0][0] <= now:
+            at, _, pkt = heapq.heappop(heap)
+            out.append((at, pkt))
+        self.delivered += len(out)
+        return out
+
+    @property
+    def in_flight(self) -> int:
+        return len(self._heap)

@@ -1,0 +1,57 @@
+"""Receiver policy: newest packet by sequence number wins, the last good value is held.
+
+Used unchanged by the offline simulator and the real-time processes. Every
+offered packet is counted exactly once: accepted, or rejected by one reason
+(a codec reason such as ``bad_checksum``, or ``wrong_kind``,
+``foreign_run``, ``duplicate``, ``stale``).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+from common.codec import CodecError, StateMsg, decode
+
+
+class Receiver:
+    """Keeps the newest valid packet of one kind from one run."""
+
+    def __init__(self, kind: int, run_tag: int) -> None:
+        self.kind = kind
+        self.run_tag = run_tag
+        self.latest: StateMsg | None = None
+        self.received = 0
+        self.accepted = 0
+        self.rejected: Counter[str] = Counter()
+        self.delays: list[float] = []  # one-way delay of each accepted packet [s]
+
+    def offer(self, data: bytes, now: float) -> bool:
+        """Consider one packet that arrived at ``now`` [s]; True if it became the latest."""
+        self.received += 1
+        try:
+            msg = decode(data)
+        except CodecError as err:
+            self.rejected[err.reason] += 1
+            return False
+        if msg.kind != self.kind:
+            self.rejected["wrong_kind"] += 1
+            return False
+        if msg.run_tag != self.run_tag:
+            self.rejected["foreign_run"] += 1
+            return False
+        last = self.latest
+        if last is not None and msg.seq <= last.seq:
+            self.rejected["duplicate" if msg.seq == last.seq else "stale"] += 1
+            return False
+        self.latest = msg
+        self.accepted += 1
+        self.delays.append(now - msg.t)
+        return True
+
+    def stats(self) -> dict[str, object]:
+        """Counters as plain JSON-able values."""
+        return {
+            "received": self.received,
+            "accepted": self.accepted,
+            "rejected": dict(sorted(self.rejected.items())),
+        }

@@ -1,0 +1,2 @@
+"""The master process (operator side). Its real-time shell on Zenoh arrives with issue 3;
+its step function is ``common.side.Side(role="master")``."""

@@ -1,0 +1,1 @@
+"""Command-line shell of the testbed: ``teleop sim``, ``teleop config``, ``teleop bench``."""

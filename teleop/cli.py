@@ -1,0 +1,148 @@
+"""The ``teleop`` command: one entry point, one subcommand per job."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from common import config as config_mod
+from common.config import ConfigError
+
+CONTROLLER_CHOICES = ("anfis-dob", "anfis", "dob", "rbf", "pid", "nominal", "all")
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return v
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="teleop",
+        description="Bilateral teleoperation testbed for underwater manipulators "
+        "(ANFIS + DOB impedance control of Wang et al. 2020, with baselines).",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    s = sub.add_parser(
+        "sim",
+        help="run the offline lockstep simulator (deterministic) and write metrics, trace and figures",
+        description="Run master, both channel directions and slave in lockstep on simulated time. "
+        "Writes DIR/metrics.json, DIR/trace.npz and DIR/figures/*.png and prints one row per controller.",
+    )
+    s.add_argument(
+        "--controller",
+        choices=CONTROLLER_CHOICES,
+        default="all",
+        help="controller on both sides; 'all' runs every one (default: all)",
+    )
+    s.add_argument(
+        "--duration",
+        type=_positive_float,
+        default=None,
+        metavar="S",
+        help="simulated seconds (default: sim.duration of the config, 20 s)",
+    )
+    s.add_argument(
+        "--seed", type=_nonneg_int, default=1, metavar="N", help="seed of the channel's delay draws (default: 1)"
+    )
+    s.add_argument(
+        "--out", type=Path, default=Path("out"), metavar="DIR", help="output folder, created if missing (default: out)"
+    )
+    s.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="TOML config; missing keys take the defaults of 'teleop config --dump'",
+    )
+    s.add_argument(
+        "--rrd",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also write a Rerun recording of the run(s) to FILE (open with: rerun FILE)",
+    )
+    s.add_argument("--no-figures", action="store_true", help="skip the PNG figures (no matplotlib needed)")
+
+    c = sub.add_parser(
+        "config",
+        help="print or check a configuration",
+        description="Print the full default config, or validate a config file.",
+    )
+    g = c.add_mutually_exclusive_group(required=True)
+    g.add_argument("--dump", action="store_true", help="print the full default config as TOML")
+    g.add_argument(
+        "--check", type=Path, metavar="FILE", help="validate FILE and print the effective config (defaults filled in)"
+    )
+
+    b = sub.add_parser(
+        "bench",
+        help="measure per-side step cost and the offline real-time factor",
+        description="Per-side control+plant step cost (median, p99) for every controller "
+        "and the real-time factor of the offline simulator for anfis-dob.",
+    )
+    b.add_argument(
+        "--steps", type=_positive_float, default=5000, metavar="N", help="timed steps per controller (default: 5000)"
+    )
+    b.add_argument(
+        "--duration",
+        type=_positive_float,
+        default=20.0,
+        metavar="S",
+        help="simulated seconds for the real-time factor (default: 20)",
+    )
+    b.add_argument(
+        "--repeats",
+        type=_positive_float,
+        default=3,
+        metavar="N",
+        help="offline runs to take the median of (default: 3)",
+    )
+    b.add_argument("--config", type=Path, default=None, metavar="FILE", help="TOML config")
+    b.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    return p  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "config":
+            if args.dump:
+                sys.stdout.write(config_mod.to_toml(config_mod.Config()))
+            else:
+                sys.stdout.write(config_mod.to_toml(config_mod.load(args.check)))
+            return 0
+        cfg = config_mod.load(args.config)
+    except ConfigError as err:
+        print(f"teleop: config error: {err}", file=sys.stderr)
+        return 2
+    if args.command == "sim":
+        from teleop import simcmd
+
+        return simcmd.main(cfg, args.controller, args.duration, args.seed, args.out, args.rrd, not args.no_figures)
+    if args.command == "bench":
+        from teleop import bench
+
+        return bench.main(cfg, int(args.steps), args.duration, int(args.repeats), args.json)
+    raise AssertionError(args.command)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,92 @@
+"""Wire codec: exact round trip; anything damaged is rejected with a reason, never decoded."""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common.codec import KIND_MASTER, KIND_SLAVE, SIZE, CodecError, StateMsg, decode, encode, run_tag
+
+MSG = StateMsg(KIND_SLAVE, 12345, 1.234, (0.1, 0.2), (0.3, -0.4), (1.0, 1.7), (0.01, -0.02), (0.5, 0.6),
+               (10.0, 0.0), (-0.3, 0.2), run_tag("run-a"))  # fmt: skip
+
+
+def _recrc(body: bytes) -> bytes:
+    return body[:-4] + struct.pack("<I", zlib.crc32(body[:-4]))
+
+
+def test_round_trip_is_exact() -> None:
+    data = encode(MSG)
+    assert len(data) == SIZE == 140
+    assert decode(data) == MSG
+
+
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+vec = st.tuples(finite, finite)
+
+
+@given(st.sampled_from([KIND_MASTER, KIND_SLAVE]), st.integers(0, 2**64 - 1), finite, vec, vec, vec, vec, vec, vec,
+       vec, st.integers(0, 2**32 - 1))  # fmt: skip
+def test_round_trip_any_finite_message(kind, seq, t, q, dq, x, dx, ddx, fm, fe, tag) -> None:
+    m = StateMsg(kind, seq, t, q, dq, x, dx, ddx, fm, fe, tag)
+    assert decode(encode(m)) == m
+
+
+def test_every_single_bit_flip_is_caught() -> None:
+    data = encode(MSG)
+    for i in range(len(data)):
+        for bit in range(8):
+            bad = bytearray(data)
+            bad[i] ^= 1 << bit
+            with pytest.raises(CodecError):
+                decode(bytes(bad))
+
+
+@pytest.mark.parametrize(
+    "mutate,reason",
+    [
+        (lambda d: d[:-1], "truncated"),
+        (lambda d: d[:10], "truncated"),
+        (lambda d: b"", "truncated"),
+        (lambda d: d + b"\x00", "oversized"),
+        (lambda d: b"XX" + d[2:], "bad_magic"),
+        (lambda d: d[:2] + b"\x02" + d[3:], "bad_version"),
+        (lambda d: d[:-4] + b"\x00\x00\x00\x00", "bad_checksum"),
+        (lambda d: _recrc(d[:3] + b"\x07" + d[4:]), "bad_kind"),
+        (lambda d: _recrc(d[:24] + struct.pack("<d", math.nan) + d[32:]), "non_finite"),
+        (lambda d: _recrc(d[:16] + struct.pack("<d", math.inf) + d[24:]), "non_finite"),
+        (lambda d: _recrc(d[:40] + struct.pack("<d", -math.inf) + d[48:]), "non_finite"),
+    ],
+)
+def test_damaged_packets_are_rejected_with_their_reason(mutate, reason: str) -> None:
+    with pytest.raises(CodecError) as err:
+        decode(mutate(encode(MSG)))
+    assert err.value.reason == reason
+    assert reason in str(err.value)
+
+
+def test_huge_but_finite_values_are_not_mistaken_for_non_finite() -> None:
+    m = MSG._replace(q=(1.7e308, 1.7e308), dq=(1.7e308, 1.0))
+    assert decode(encode(m)) == m
+
+
+@settings(max_examples=500)
+@given(st.binary(min_size=0, max_size=300))
+def test_random_bytes_never_decode_to_garbage(data: bytes) -> None:
+    try:
+        m = decode(data)
+    except CodecError:
+        return
+    assert encode(m) == data  # only a genuinely valid packet may get through
+
+
+def test_encode_refuses_what_it_cannot_send() -> None:
+    with pytest.raises(CodecError):
+        encode(MSG._replace(kind=9))
+    with pytest.raises(CodecError):
+        encode(MSG._replace(seq=-1))

@@ -1,0 +1,40 @@
+"""Receiver policy: newest by sequence number, hold the last good value, count every rejection."""
+
+from __future__ import annotations
+
+from common.codec import KIND_MASTER, KIND_SLAVE, StateMsg, encode, run_tag
+from common.receiver import Receiver
+
+TAG = run_tag("r1")
+
+
+def _pkt(seq: int, kind: int = KIND_MASTER, tag: int = TAG, t: float | None = None) -> bytes:
+    z = (0.0, 0.0)
+    return encode(StateMsg(kind, seq, seq * 1e-3 if t is None else t, (float(seq), 0.0), z, z, z, z, z, z, tag))
+
+
+def test_newest_wins_and_the_last_good_value_is_held() -> None:
+    rx = Receiver(KIND_MASTER, TAG)
+    assert rx.latest is None
+    assert rx.offer(_pkt(5), 0.1)
+    assert not rx.offer(_pkt(3), 0.11)  # overtaken: stale
+    assert not rx.offer(_pkt(5), 0.12)  # duplicate
+    assert not rx.offer(b"garbage", 0.13)
+    assert rx.latest.seq == 5 and rx.latest.q[0] == 5.0
+    assert rx.offer(_pkt(9), 0.2)
+    assert rx.latest.seq == 9
+    assert rx.stats() == {"received": 5, "accepted": 2, "rejected": {"duplicate": 1, "stale": 1, "truncated": 1}}
+
+
+def test_wrong_kind_and_foreign_run_are_rejected() -> None:
+    rx = Receiver(KIND_MASTER, TAG)
+    assert not rx.offer(_pkt(1, kind=KIND_SLAVE), 0.0)
+    assert not rx.offer(_pkt(2, tag=run_tag("other-run")), 0.0)
+    assert rx.latest is None
+    assert rx.rejected == {"wrong_kind": 1, "foreign_run": 1}
+
+
+def test_one_way_delay_is_measured_from_the_send_time() -> None:
+    rx = Receiver(KIND_MASTER, TAG)
+    rx.offer(_pkt(1, t=2.0), 2.125)
+    assert abs(rx.delays[0] - 0.125) < 1e-12

@@ -1,0 +1,144 @@
+"""The offline simulator: determinism, the paper's claim, and the command's files."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from common.config import Config
+from common.lockstep import simulate
+from common.metrics import compute
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _short(seconds: float) -> Config:
+    c = Config()
+    return replace(c, sim=replace(c.sim, duration=seconds))
+
+
+def test_same_seed_gives_bit_identical_runs_and_another_seed_does_not() -> None:
+    cfg = _short(3.0)
+    a, b, c = simulate(cfg, "anfis-dob", 4), simulate(cfg, "anfis-dob", 4), simulate(cfg, "anfis-dob", 5)
+    for side in ("master", "slave"):
+        for col in a.master:
+            assert np.array_equal(getattr(a, side)[col], getattr(b, side)[col], equal_nan=True), col
+    assert np.array_equal(a.delays_m2s, b.delays_m2s)
+    assert not np.array_equal(a.delays_m2s, c.delays_m2s)
+    assert not np.array_equal(a.slave["x"], c.slave["x"])
+
+
+def test_applied_delays_in_a_run_match_the_configured_law() -> None:
+    r = simulate(_short(10.0), "pid", 2)
+    for d in (r.delays_m2s[:, 1], r.delays_s2m[:, 1]):
+        assert len(d) == 10_000
+        assert stats.kstest(d, stats.foldnorm(10.0, scale=0.01).cdf).pvalue > 0.01
+    # independent per direction: the two streams are not the same draws
+    assert not np.allclose(r.delays_m2s[:, 1], r.delays_s2m[:, 1])
+
+
+def test_every_packet_is_accounted_for() -> None:
+    r = simulate(_short(2.0), "dob", 3)
+    for link, rx in (("m2s", "slave"), ("s2m", "master")):
+        ch, st = r.channel[link], r.receivers[rx]
+        assert ch["sent"] == r.steps
+        assert ch["delivered"] + ch["in_flight_at_end"] + sum(ch["dropped"].values()) == ch["sent"]
+        assert st["received"] == ch["delivered"]
+        assert st["accepted"] + sum(st["rejected"].values()) == st["received"]
+
+
+def test_divergence_is_detected_and_reported() -> None:
+    c = _short(5.0)
+    c = replace(c, impedance=replace(c.impedance, K=(1e7, 1e7), B=(1e-3, 1e-3)))
+    r = simulate(c, "nominal", 1)
+    m = compute(c, r)
+    assert m["diverged"] is True and m["diverged_reason"]
+    assert r.steps < 5000
+
+
+@pytest.fixture(scope="module")
+def paper_runs() -> dict[str, list[float]]:
+    cfg = Config()  # the default scenario, 20 s
+    out: dict[str, list[float]] = {"anfis-dob": [], "pid": [], "rbf": []}
+    for seed in range(1, 6):
+        for name in out:
+            m = compute(cfg, simulate(cfg, name, seed))
+            assert not m["diverged"]
+            out[name].append(m["slave_impedance_rmse_m"])
+    return out
+
+
+@pytest.mark.parametrize("baseline", ["pid", "rbf"])
+def test_papers_claim_anfis_dob_beats_the_baselines(paper_runs: dict[str, list[float]], baseline: str) -> None:
+    for seed, (ours, theirs) in enumerate(zip(paper_runs["anfis-dob"], paper_runs[baseline]), start=1):
+        assert ours < theirs, f"seed {seed}: anfis-dob {ours:.3e} m vs {baseline} {theirs:.3e} m"
+
+
+def test_sim_command_writes_everything_and_repeats_exactly(tmp_path: Path) -> None:
+    from rerun.chunk import RrdReader
+
+    def run(out: Path) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-m", "teleop", "sim", "--controller", "all", "--duration", "1.5", "--seed", "3",
+             "--out", str(out), "--rrd", str(out / "run.rrd")],
+            cwd=ROOT, capture_output=True, text=True, check=True,
+        )  # fmt: skip
+
+    r1 = run(tmp_path / "a")
+    run(tmp_path / "b")
+    for name in ("anfis-dob", "anfis", "dob", "rbf", "pid", "nominal"):
+        assert any(line.startswith(name + " ") for line in r1.stdout.splitlines()), r1.stdout
+    m1 = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    m2 = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    assert m1["config"] == m2["config"]
+    for name, res in m1["results"].items():
+        for key in ("slave_impedance_rmse_m", "master_impedance_rmse_m", "master_slave_rmse_m", "force_rmse_n",
+                    "dob_rmse_nm", "diverged", "steps", "wall_s", "delay_m2s_s", "delay_s2m_s"):  # fmt: skip
+            assert key in res, (name, key)
+        assert res["steps"] == 1500
+        assert set(res["delay_m2s_s"]) >= {"mean", "std", "p50", "p99", "count"}
+        assert (res["dob_rmse_nm"] is None) == (name not in ("anfis-dob", "dob"))
+        same = {k: v for k, v in res.items() if k not in ("wall_s", "realtime_factor")}
+        assert same == {k: v for k, v in m2["results"][name].items() if k not in ("wall_s", "realtime_factor")}
+
+    trace = np.load(tmp_path / "a" / "trace.npz")
+    assert trace["anfis-dob/slave/x"].shape == (1500, 2)
+    assert trace["pid/master/tau"].shape == (1500, 2)
+    figs = sorted(p.name for p in (tmp_path / "a" / "figures").glob("*.png"))
+    assert figs == ["fig07_position_tracking.png", "fig08_velocity_and_dob.png", "fig09_weights_and_force.png",
+                    "fig10_inputs_and_comparison.png"]  # fmt: skip
+    assert all((tmp_path / "a" / "figures" / f).stat().st_size > 20_000 for f in figs)
+
+    reader = RrdReader(str(tmp_path / "a" / "run.rrd"))
+    rows = {}
+    for ch in reader.stream():
+        if ch.is_static:
+            continue
+        rows[ch.entity_path] = rows.get(ch.entity_path, 0) + ch.to_record_batch().num_rows
+    assert rows["/anfis-dob/x/slave"] == 1500
+    assert rows["/pid/force/F_s_hat"] == 1500
+    assert rows["/rbf/arms/master"] > 30
+    assert np.allclose(_read_scalars(tmp_path / "a" / "run.rrd", "/dob/q/slave"), trace["dob/slave/q"])
+
+
+def _read_scalars(path: Path, entity: str) -> np.ndarray:
+    from rerun.chunk import RrdReader
+
+    out = []
+    for ch in RrdReader(str(path)).stream():
+        if ch.entity_path != entity or ch.is_static:
+            continue
+        rb = ch.to_record_batch()
+        col = next(c for c in rb.schema.names if c.endswith("Scalars:scalars"))
+        t = next(c for c in rb.schema.names if c == "sim_time")
+        ns = rb.column(t).cast("int64").to_pylist()
+        out += list(zip(ns, rb.column(col).to_pylist()))
+    out.sort(key=lambda r: r[0])
+    return np.array([v for _, v in out])
