@@ -78,8 +78,15 @@ def encode(m: StateMsg) -> bytes:
     return body + _CRC.pack(zlib.crc32(body))
 
 
-def decode(data: bytes) -> StateMsg:
-    """Parse and check a packet; raise CodecError(reason) on anything wrong."""
+_HEAD = struct.Struct("<BIQ")  # kind, run tag, seq at offset 3
+
+
+def check_header(data: bytes) -> tuple[int, int, int]:
+    """Check length, magic, version, checksum and kind; return (kind, run_tag, seq).
+
+    Lets a receiver drop a stale or foreign packet without unpacking its
+    payload, while still never trusting a byte that the checksum has not covered.
+    """
     n = len(data)
     if n < SIZE:
         raise CodecError("truncated", f"{n} bytes, expected {SIZE}")
@@ -92,16 +99,22 @@ def decode(data: bytes) -> StateMsg:
     (crc,) = _CRC.unpack_from(data, _BODY.size)
     if zlib.crc32(data[: _BODY.size]) != crc:
         raise CodecError("bad_checksum", "CRC-32 mismatch")
-    f = _BODY.unpack_from(data)
-    kind = f[2]
+    kind, tag, seq = _HEAD.unpack_from(data, 3)
     if kind not in KINDS:
         raise CodecError("bad_kind", f"kind {kind}, expected one of {KINDS}")
+    return kind, tag, seq
+
+
+def decode(data: bytes) -> StateMsg:
+    """Parse and check a packet; raise CodecError(reason) on anything wrong."""
+    check_header(data)
+    f = _BODY.unpack_from(data)
     v = f[6:]
     # Fast path: a finite sum means every term is finite; otherwise look closer
     # (a sum of huge finite values may overflow without any term being bad).
     if not math.isfinite(sum(v) + f[5]) and not all(math.isfinite(x) for x in (f[5], *v)):
         raise CodecError("non_finite", "NaN or infinite value in the packet")
     return StateMsg(
-        kind, f[4], f[5], (v[0], v[1]), (v[2], v[3]), (v[4], v[5]), (v[6], v[7]),
+        f[2], f[4], f[5], (v[0], v[1]), (v[2], v[3]), (v[4], v[5]), (v[6], v[7]),
         (v[8], v[9]), (v[10], v[11]), (v[12], v[13]), f[3],
     )  # fmt: skip

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections import Counter
 
-from common.codec import CodecError, StateMsg, decode
+from common.codec import CodecError, StateMsg, check_header, decode
 
 
 class Receiver:
@@ -29,19 +29,20 @@ class Receiver:
         """Consider one packet that arrived at ``now`` [s]; True if it became the latest."""
         self.received += 1
         try:
+            kind, tag, seq = check_header(data)
+            if kind != self.kind:
+                self.rejected["wrong_kind"] += 1
+                return False
+            if tag != self.run_tag:
+                self.rejected["foreign_run"] += 1
+                return False
+            last = self.latest
+            if last is not None and seq <= last.seq:
+                self.rejected["duplicate" if seq == last.seq else "stale"] += 1
+                return False
             msg = decode(data)
         except CodecError as err:
             self.rejected[err.reason] += 1
-            return False
-        if msg.kind != self.kind:
-            self.rejected["wrong_kind"] += 1
-            return False
-        if msg.run_tag != self.run_tag:
-            self.rejected["foreign_run"] += 1
-            return False
-        last = self.latest
-        if last is not None and msg.seq <= last.seq:
-            self.rejected["duplicate" if msg.seq == last.seq else "stale"] += 1
             return False
         self.latest = msg
         self.accepted += 1
