@@ -78,11 +78,11 @@ def encode(m: StateMsg) -> bytes:
     return body + _CRC.pack(zlib.crc32(body))
 
 
-_HEAD = struct.Struct("<BIQ")  # kind, run tag, seq at offset 3
+_HEAD = struct.Struct("<BIQd")  # kind, run tag, seq, send time at offset 3
 
 
-def check_header(data: bytes) -> tuple[int, int, int]:
-    """Check length, magic, version, checksum and kind; return (kind, run_tag, seq).
+def check_header(data: bytes) -> tuple[int, int, int, float]:
+    """Check length, magic, version, checksum and kind; return (kind, run_tag, seq, send time).
 
     Lets a receiver drop a stale or foreign packet without unpacking its
     payload, while still never trusting a byte that the checksum has not covered.
@@ -99,10 +99,10 @@ def check_header(data: bytes) -> tuple[int, int, int]:
     (crc,) = _CRC.unpack_from(data, _BODY.size)
     if zlib.crc32(data[: _BODY.size]) != crc:
         raise CodecError("bad_checksum", "CRC-32 mismatch")
-    kind, tag, seq = _HEAD.unpack_from(data, 3)
+    kind, tag, seq, t = _HEAD.unpack_from(data, 3)
     if kind not in KINDS:
         raise CodecError("bad_kind", f"kind {kind}, expected one of {KINDS}")
-    return kind, tag, seq
+    return kind, tag, seq, t
 
 
 def decode(data: bytes) -> StateMsg:

@@ -19,7 +19,7 @@ from common.config import Config
 from common.link import SimLink
 from common.receiver import Receiver
 from common.scenario import DesiredPath
-from common.side import LOG_COLUMNS, Side
+from common.side import LOG_COLUMNS, Role, Side
 
 
 def split_columns(rows: np.ndarray) -> dict[str, np.ndarray]:
@@ -52,14 +52,21 @@ class SimResult:
     steps: int
 
 
-def make_sides(cfg: Config, controller: str, tag: int) -> tuple[Side, Side]:
-    """The two sides of a run, built the same way everywhere."""
+def make_side(cfg: Config, role: Role, controller: str, tag: int) -> Side:
+    """One side of a run, built the same way offline and in the real-time processes.
+
+    Both sides get the same path x_d(t), anchored at the master's initial
+    end-effector position.
+    """
     path = DesiredPath(cfg.path, forward_kinematics(cfg.master.arm, cfg.master.q0))
-    ctrl = cfg.controller_params()
-    dt, sub = cfg.sim.dt, cfg.sim.plant_substeps
-    master = Side("master", cfg.master, cfg.coupling, path, controller, ctrl, dt, sub, tag)
-    slave = Side("slave", cfg.slave, cfg.coupling, path, controller, ctrl, dt, sub, tag)
-    return master, slave
+    params = cfg.master if role == "master" else cfg.slave
+    return Side(role, params, cfg.coupling, path, controller, cfg.controller_params(), cfg.sim.dt,
+                cfg.sim.plant_substeps, tag)  # fmt: skip
+
+
+def make_sides(cfg: Config, controller: str, tag: int) -> tuple[Side, Side]:
+    """The two sides of a run."""
+    return make_side(cfg, "master", controller, tag), make_side(cfg, "slave", controller, tag)
 
 
 def channel_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:

@@ -8,6 +8,7 @@ offered packet is counted exactly once: accepted, or rejected by one reason
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 
 from common.codec import CodecError, StateMsg, check_header, decode
@@ -23,19 +24,24 @@ class Receiver:
         self.received = 0
         self.accepted = 0
         self.rejected: Counter[str] = Counter()
-        self.delays: list[float] = []  # one-way delay of each accepted packet [s]
+        # (seq, one-way delay [s]) of every packet that passed the checksum and
+        # belongs here, stale ones included: the channel's delay law is seen
+        # in these, not in the accepted ones (newest-wins favours short delays).
+        self.delay_log: list[tuple[int, float]] = []
 
     def offer(self, data: bytes, now: float) -> bool:
         """Consider one packet that arrived at ``now`` [s]; True if it became the latest."""
         self.received += 1
         try:
-            kind, tag, seq = check_header(data)
+            kind, tag, seq, sent = check_header(data)
             if kind != self.kind:
                 self.rejected["wrong_kind"] += 1
                 return False
             if tag != self.run_tag:
                 self.rejected["foreign_run"] += 1
                 return False
+            if math.isfinite(sent):
+                self.delay_log.append((seq, now - sent))
             last = self.latest
             if last is not None and seq <= last.seq:
                 self.rejected["duplicate" if seq == last.seq else "stale"] += 1
@@ -46,8 +52,12 @@ class Receiver:
             return False
         self.latest = msg
         self.accepted += 1
-        self.delays.append(now - msg.t)
         return True
+
+    @property
+    def delays(self) -> list[float]:
+        """One-way delays [s] of every valid packet, in arrival order."""
+        return [d for _, d in self.delay_log]
 
     def stats(self) -> dict[str, object]:
         """Counters as plain JSON-able values."""

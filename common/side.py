@@ -140,8 +140,14 @@ class Side:
         return Tick(msg, log, xd, dxd)
 
     def advance(self) -> None:
-        """Integrate the plant over [t, t + dt] with the last tick's inputs held."""
+        """Integrate the plant over one period with the last tick's inputs held.
+
+        Called once after each ``control``; a real-time shell that missed a
+        deadline calls it again per missed period (the torque stays held, as
+        on a real actuator) before it resumes control.
+        """
         self.y = self.plant.step(self._t, self.y, self._u, self.dt)
+        self._t += self.dt
 
     def finite(self) -> bool:
         return all(math.isfinite(v) for v in self.y)

@@ -34,7 +34,10 @@ def test_wrong_kind_and_foreign_run_are_rejected() -> None:
     assert rx.rejected == {"wrong_kind": 1, "foreign_run": 1}
 
 
-def test_one_way_delay_is_measured_from_the_send_time() -> None:
+def test_one_way_delay_is_measured_from_the_send_time_for_every_valid_packet() -> None:
     rx = Receiver(KIND_MASTER, TAG)
-    rx.offer(_pkt(1, t=2.0), 2.125)
-    assert abs(rx.delays[0] - 0.125) < 1e-12
+    rx.offer(_pkt(2, t=2.0), 2.125)
+    rx.offer(_pkt(1, t=1.9), 2.126)  # stale, but its delay is still a sample of the channel's law
+    rx.offer(_pkt(3, tag=run_tag("x"), t=0.0), 2.2)  # foreign: not ours to measure
+    assert [s for s, _ in rx.delay_log] == [2, 1]
+    assert rx.delays[0] == 0.125 and abs(rx.delays[1] - 0.226) < 1e-12

@@ -1,0 +1,259 @@
+"""The channel process: the network between master and slave, on Zenoh.
+
+It subscribes to ``teleop/<run>/{m2s,s2m}/raw``, draws each packet's fate
+with the core's ``impair`` (default |N(0.1 s, 0.01 s)| per packet and per
+direction, each direction with its own generator seeded from ``--seed``
+exactly as offline), and republishes survivors on ``.../delayed`` at their
+delivery time. It does not decode packets: like a real network it forwards
+bytes (it only peeks at the sequence number for its statistics). By default
+it also hosts the Zenoh router that master and slave connect to, and the
+run's time origin (``teleop/<run>/origin``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import struct
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from channel.scheduler import ReleaseLoop
+from common.channel import LinkParams, impair
+from common.config import ConfigError, load
+from common.lockstep import channel_rngs
+from common.metrics import delay_stats
+from teleop import origin, topics
+from teleop.clock import RunClock
+from teleop.live_log import LiveLog
+from teleop.sideproc import add_common_args
+from teleop.stats import summary, write_json
+from teleop.zsession import publisher, zenoh_config
+
+_SEQ = struct.Struct("<Q")
+DIRECTIONS = ("m2s", "s2m")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m channel", description="The delaying channel between master and slave, on Zenoh."
+    )
+    p.add_argument("--seed", type=int, default=1, help="seed of the delay draws (default: 1, as teleop sim)")
+    p.add_argument(
+        "--start-delay",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="origin = S seconds after master and slave are both up (default: 0.5)",
+    )
+    p.add_argument(
+        "--spin-us",
+        type=float,
+        default=0.0,
+        metavar="US",
+        help="busy-wait this long before each release instead of sleeping (default: 0)",
+    )
+    add_common_args(p, default_mode="router")
+    return p  # fmt: skip
+
+
+class Direction:
+    """One direction's impairment state and counters (owned by the loop thread)."""
+
+    def __init__(self, name: str, params: LinkParams, rng: np.random.Generator) -> None:
+        self.name = name
+        self.params = params
+        self.rng = rng
+        self.received = 0
+        self.dropped: Counter[str] = Counter()
+        self.seq: list[int] = []
+        self.arrival: list[float] = []
+        self.delay: list[float] = []
+
+
+class ChannelProcess:
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.cfg = load(args.config)
+        self.run_id = topics.check_run_id(args.run_id)
+        rng_m2s, rng_s2m = channel_rngs(args.seed)
+        self.dirs = {
+            "m2s": Direction("m2s", self.cfg.channel.m2s, rng_m2s),
+            "s2m": Direction("s2m", self.cfg.channel.s2m, rng_s2m),
+        }
+        self.stop = threading.Event()
+        self.t0: float | None = args.t0
+        self.clock = RunClock(args.t0) if args.t0 is not None else None
+        self.present: set[str] = set()
+        self.events: list[dict[str, Any]] = []
+        self.log = LiveLog("channel", self.run_id, None if args.no_rerun else args.out / "channel.rrd",
+                           None if args.no_rerun else args.rerun_url, mode="pump")  # fmt: skip
+        self.loop: ReleaseLoop | None = None
+
+    def now(self) -> float:
+        """Run time [s]; before the origin exists, NaN (packets then are dropped, counted)."""
+        c = self.clock
+        return c.now() if c is not None else math.nan
+
+    def note(self, text: str, level: str = "INFO") -> None:
+        t = None if self.clock is None else self.clock.now()
+        self.events.append({"t": t, "level": level, "text": text})
+        print(f"[channel] {text}", file=sys.stderr, flush=True)
+        self.log.event(t or 0.0, text, level)
+
+    def on_alive(self, sample: zenoh.Sample) -> None:
+        who = str(sample.key_expr).rsplit("/", 1)[-1]
+        if who not in ("master", "slave"):
+            return
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self.present.discard(who)
+            self.note(f"{who} gone (liveliness)", "WARN")
+            return
+        self.present.add(who)
+        self.note(f"{who} present (liveliness)")
+        if self.t0 is None and self.present >= {"master", "slave"}:
+            t0 = time.time() + self.args.start_delay
+            self.clock = RunClock(t0)
+            self.t0 = t0
+            self.note(f"origin set: t0 = {t0:.6f} (in {self.args.start_delay:.3f} s)")
+
+    def fate(self, direction: str, arrival: float, data: bytes) -> float | None:
+        """Delivery time of one packet (the core's impair), with its bookkeeping."""
+        d = self.dirs[direction]
+        d.received += 1
+        if math.isnan(arrival):
+            d.dropped["before_origin"] += 1
+            return None
+        due = impair(data, arrival, d.rng, d.params)
+        if due is None:
+            d.dropped["loss"] += 1
+            return None
+        d.seq.append(_SEQ.unpack_from(data, 8)[0] if len(data) >= 16 else -1)
+        d.arrival.append(arrival)
+        d.delay.append(due - arrival)
+        self.log.row(direction, arrival, (due - arrival,))
+        return due
+
+    def run(self) -> int:
+        args = self.args
+        log = self.log
+        log.table("m2s", [("/delay/channel_m2s", 0, 1, ["applied m2s delay"])])
+        log.table("s2m", [("/delay/channel_s2m", 0, 1, ["applied s2m delay"])])
+        log.table("release", [("/timing/channel_release_error", 0, 1, ["release error"])])
+        with zenoh.open(zenoh_config(args)) as session:
+            pubs = {d: publisher(session, topics.data(self.run_id, d, "delayed")) for d in DIRECTIONS}
+            status = session.declare_publisher(topics.status(self.run_id, "channel"))
+            next_status = [0.0]
+
+            def publish(d: str, data: bytes) -> None:
+                pubs[d].put(data)
+
+            def released(d: str, due: float, err: float) -> None:
+                log.row("release", due, (err * 1e6,))
+
+            def idle(now: float) -> None:
+                log.pump(now)
+                if now >= next_status[0]:
+                    next_status[0] = now + 1.0
+                    status.put(json.dumps(self._status()))
+
+            def should_stop() -> bool:
+                # Outlive the sides by 1 s so that their last packets are still delivered.
+                t = self.now()
+                return self.stop.is_set() or (args.duration is not None and t > args.duration + 1.0)
+
+            loop = ReleaseLoop(self.now, self.fate, publish, args.spin_us * 1e-6, released, idle)
+            self.loop = loop
+            subs = [
+                session.declare_subscriber(topics.data(self.run_id, d, "raw"),
+                                           lambda s, d=d: loop.offer(d, s.payload.to_bytes()))
+                for d in DIRECTIONS
+            ]  # fmt: skip
+            origin_q = origin.serve(session, self.run_id, lambda: self.t0)
+            alive_sub = session.liveliness().declare_subscriber(topics.alive(self.run_id), self.on_alive, history=True)
+            token = session.liveliness().declare_token(topics.alive(self.run_id, "channel"))
+            try:
+                loop.run(should_stop)
+            finally:
+                for s in subs:
+                    s.undeclare()
+                token.undeclare()
+                alive_sub.undeclare()
+                origin_q.undeclare()
+        return 0
+
+    def _status(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"name": "channel", "t0_unix": self.t0}
+        for name, d in self.dirs.items():
+            out[name] = {"in": d.received, "dropped": dict(d.dropped)}
+        return out
+
+    def results(self) -> dict[str, Any]:
+        loop = self.loop
+        rel = loop.release_error_s if loop else {"m2s": [], "s2m": []}
+        dirs: dict[str, Any] = {}
+        for name, d in self.dirs.items():
+            dirs[name] = {
+                "in": d.received,
+                "delivered": loop.released[name] if loop else 0,
+                "dropped": dict(sorted(d.dropped.items())),
+                "delay_s": delay_stats(np.array(d.delay), d.params.delay),
+                "release_error_us": summary(np.array(rel[name]) * 1e6),
+            }
+        return {
+            "name": "channel",
+            "run_id": self.run_id,
+            "seed": self.args.seed,
+            "t0_unix": self.t0,
+            "release_error_us": summary(np.array(rel["m2s"] + rel["s2m"]) * 1e6),
+            "in_flight_at_end": loop.in_flight if loop else 0,
+            "publish_errors": loop.publish_errors if loop else 0,
+            "cpu_s": time.process_time(),
+            "directions": dirs,
+            "events": self.events,
+        }
+
+    def save(self) -> None:
+        out: Path = self.args.out
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "channel.json", self.results())
+        arrays = {}
+        for name, d in self.dirs.items():
+            arrays[f"{name}_seq"] = np.array(d.seq, dtype=np.int64)
+            arrays[f"{name}_arrival"] = np.array(d.arrival)
+            arrays[f"{name}_delay"] = np.array(d.delay)
+        np.savez(out / "channel_trace.npz", **arrays)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    sys.setswitchinterval(args.switch_interval_us * 1e-6)  # see teleop.sideproc.main
+    try:
+        proc = ChannelProcess(args)
+    except (ConfigError, ValueError) as err:
+        print(f"channel: error: {err}", file=sys.stderr)
+        return 2
+
+    def on_signal(signum: int, frame: object) -> None:
+        proc.stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        code = proc.run()
+    except (OSError, ValueError) as err:
+        print(f"channel: error: {err}", file=sys.stderr)
+        code = 2
+    finally:
+        proc.save()
+        proc.log.close()
+    return code

@@ -1,0 +1,106 @@
+"""The run's clock, absolute-deadline pacing, and real-time scheduling knobs.
+
+Time model. Every process keeps *run time* t = 0 at the run's origin t0, a
+Unix time chosen by the channel once master and slave are up. A process maps
+its own CLOCK_MONOTONIC onto the channel's wall clock once, at start-up, from
+an NTP-style exchange with the channel's ``origin`` queryable (the reply with
+the smallest round trip wins; its half round trip bounds the error), and then
+paces on the monotonic clock only, so NTP slews during a run do not move
+deadlines. On one host the offset is ~0; across two hosts it removes the
+hosts' clock offset to within RTT/2 (well under 1 ms on a LAN), so x_d(t) and
+f_h(t) agree on both sides and one-way delays are measured on one clock.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+
+
+class RunClock:
+    """t_run [s] = monotonic + base; ``offset`` [s] = reference clock - local wall clock."""
+
+    def __init__(self, t0_unix: float, offset: float = 0.0) -> None:
+        self.t0_unix = t0_unix
+        self.offset = offset
+        self.base = (time.time() - time.monotonic()) + offset - t0_unix
+
+    def now(self) -> float:
+        return time.monotonic() + self.base
+
+
+@dataclass
+class TickStats:
+    """Lateness of every control tick and the overrun policy's counters."""
+
+    lateness_us: list[float]
+    work_us: list[float]  # wake-up to end of the tick's work
+    overruns: int = 0  # ticks whose work ended after the next tick's deadline
+    skipped: int = 0  # deadlines dropped by the overrun policy (plant held, no control)
+
+
+class Ticker:
+    """Absolute deadlines: tick k is due at k * dt on the run clock, never drifting.
+
+    Sleeps until ``spin_s`` before the deadline, then spins (the kernel's sleep
+    overshoots by ~80 us here). Overrun policy: a tick that starts more than
+    one period late does *not* trigger a burst of catch-up control steps; the
+    caller is told how many whole periods were missed, holds the last torque on
+    the plant through them (what a real actuator does), and resumes control at
+    the current period.
+    """
+
+    def __init__(self, clock: RunClock, dt: float, spin_s: float = 150e-6) -> None:
+        self.clock = clock
+        self.dt = dt
+        self.spin_s = spin_s
+        self.stats = TickStats(lateness_us=[], work_us=[])
+        self._woke = 0.0
+
+    def first_tick(self) -> int:
+        """The first tick that is not already in the past."""
+        t = self.clock.now()
+        return 0 if t <= 0 else int(t / self.dt) + 1
+
+    def wait(self, k: int) -> tuple[float, int]:
+        """Block until tick ``k`` is due; return (lateness [s], whole periods missed)."""
+        target = k * self.dt
+        now = self.clock.now
+        d = target - now()
+        if d > self.spin_s:
+            time.sleep(d - self.spin_s)
+        while now() < target:
+            pass
+        self._woke = woke = now()
+        late = woke - target
+        missed = int(late / self.dt)
+        if missed:
+            self.stats.skipped += missed
+        self.stats.lateness_us.append(late * 1e6)
+        return late, missed
+
+    def done(self, k: int) -> None:
+        """Call when tick ``k``'s work is finished: counts an overrun if it spilled over."""
+        t = self.clock.now()
+        self.stats.work_us.append((t - self._woke) * 1e6)
+        if t > (k + 1) * self.dt:
+            self.stats.overruns += 1
+
+
+def set_realtime(priority: int | None, cpu: int | None) -> list[str]:
+    """Apply SCHED_FIFO ``priority`` and CPU affinity; return what was done (raises OSError)."""
+    done = []
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+        except OSError as err:
+            raise OSError(f"--cpu {cpu}: cannot pin to that CPU: {err.strerror}") from None
+        done.append(f"pinned to cpu {cpu}")
+    if priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, ValueError) as err:
+            raise OSError(f"--rt-priority {priority}: SCHED_FIFO refused ({err}); needs root or CAP_SYS_NICE") from None
+        done.append(f"SCHED_FIFO priority {priority}")
+    return done

@@ -1,0 +1,65 @@
+"""The run's time origin: served by the channel, fetched (with a clock offset) by master and slave.
+
+The channel answers queries on ``teleop/<run>/origin`` with
+``{"t0": <unix s or null>, "now": <its unix time>}``. It fixes t0 (now +
+``start_delay``) as soon as both master and slave hold their liveliness
+tokens, unless ``--t0`` fixed it already. A side process polls until t0 is
+set, then takes a few more samples and keeps the one with the smallest round
+trip: offset = now_channel - (t_send + t_recv) / 2.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable
+
+import zenoh
+
+from teleop import topics
+
+
+def serve(session: zenoh.Session, run: str, t0: Callable[[], float | None]) -> zenoh.Queryable:
+    """Declare the origin queryable; ``t0()`` gives the origin or None while unset."""
+
+    def on_query(query: zenoh.Query) -> None:
+        query.reply(query.key_expr, json.dumps({"t0": t0(), "now": time.time()}))
+
+    return session.declare_queryable(topics.origin(run), on_query)
+
+
+def fetch(session: zenoh.Session, run: str, stop: threading.Event, timeout_s: float = 60.0,
+          samples: int = 5) -> tuple[float, float, float]:  # fmt: skip
+    """Block until the channel has an origin; return (t0 [unix s], offset [s], rtt [s]).
+
+    Raises TimeoutError when no channel answers with an origin in ``timeout_s``.
+    """
+    deadline = time.monotonic() + timeout_s
+    best: tuple[float, float, float] | None = None
+    got = 0
+    while not stop.is_set() and time.monotonic() < deadline and got < samples:
+        t1 = time.time()
+        replies = list(session.get(topics.origin(run), timeout=1.0))
+        t3 = time.time()
+        for reply in replies:
+            if reply.ok is None:
+                continue
+            try:
+                doc = json.loads(reply.ok.payload.to_bytes())
+                t0, now = doc["t0"], float(doc["now"])
+            except (ValueError, KeyError, TypeError):
+                continue  # a malformed reply is ignored, never trusted
+            if t0 is None:
+                break
+            rtt = t3 - t1
+            cand = (float(t0), now - 0.5 * (t1 + t3), rtt)
+            if best is None or rtt < best[2]:
+                best = cand
+            got += 1
+            break
+        if got == 0:
+            time.sleep(0.05)
+    if best is None:
+        raise TimeoutError(f"no channel served an origin on {topics.origin(run)} within {timeout_s:.0f} s")
+    return best

@@ -1,0 +1,329 @@
+"""The master and slave processes: one ``Side`` against the wall clock on Zenoh.
+
+Thin shell around the pure step function ``common.side.Side``: each tick it
+waits for its absolute deadline, reads the receiver's newest remote state,
+runs ``Side.control``, publishes the encoded state, integrates the plant,
+and enqueues one log row. Zenoh callbacks only feed the ``Receiver``.
+SIGINT / SIGTERM stop the loop; the process then writes
+``OUT/<role>.json`` (stats) and ``OUT/<role>_trace.npz`` (every tick),
+flushes Rerun, closes its session and exits 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from common.arm import elbow_position
+from common.codec import KIND_MASTER, KIND_SLAVE, encode, run_tag
+from common.config import ConfigError, load
+from common.controller import CONTROLLERS
+from common.lockstep import make_side
+from common.receiver import Receiver
+from common.side import LOG_COLUMNS, Role
+from teleop import origin, topics
+from teleop.clock import RunClock, Ticker, set_realtime
+from teleop.live_log import LiveLog, side_blueprint
+from teleop.stats import summary, write_json
+from teleop.zsession import add_zenoh_args, publisher, zenoh_config
+
+ARM_EVERY = 33  # ticks between arm drawings (~30 Hz at 1 kHz)
+STATUS_EVERY = 1000  # ticks between status messages (1 Hz at 1 kHz)
+
+
+def add_common_args(p: argparse.ArgumentParser, default_mode: str) -> None:
+    """Flags every process shares: config, run id, output, Rerun, Zenoh."""
+    p.add_argument("--config", type=Path, default=None, metavar="FILE", help="TOML config (see teleop config --dump)")
+    p.add_argument("--run-id", default="run", help="run id: scopes the topics and names the Rerun recording")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop S seconds after the run's origin (default: run until SIGINT/SIGTERM)",
+    )
+    p.add_argument("--out", type=Path, default=Path("out"), metavar="DIR", help="folder for stats, trace and .rrd")
+    p.add_argument(
+        "--t0",
+        type=float,
+        default=None,
+        metavar="UNIX",
+        help="the run's time origin (Unix s); default: take it from the channel",
+    )
+    p.add_argument(
+        "--switch-interval-us",
+        type=float,
+        default=100.0,
+        metavar="US",
+        help="Python's GIL switch interval (default: 100; CPython's own is 5000)",
+    )
+    p.add_argument(
+        "--rerun-url",
+        default=None,
+        metavar="URL",
+        help="stream live to a Rerun gRPC hub, e.g. rerun+http://127.0.0.1:9876/proxy",
+    )
+    p.add_argument("--no-rerun", action="store_true", help="no Rerun at all (not even the .rrd tee file)")
+    add_zenoh_args(p, default_mode)  # fmt: skip
+
+
+def parser(role: Role) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"python -m {role}", description=f"The {role} side as a soft real-time process.")
+    p.add_argument("--controller", choices=CONTROLLERS, default="anfis-dob", help="controller (default: anfis-dob)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N", help="SCHED_FIFO priority (needs root)")
+    p.add_argument("--cpu", type=int, default=None, metavar="N", help="pin the process to CPU N")
+    p.add_argument("--spin-us", type=float, default=150.0, metavar="US",
+                   help="busy-wait this long before each deadline instead of sleeping (default: 150)")  # fmt: skip
+    add_common_args(p, default_mode="client")
+    return p
+
+
+class SideProcess:
+    """State of one running side; ``run`` is the loop."""
+
+    def __init__(self, role: Role, args: argparse.Namespace) -> None:
+        self.role = role
+        self.args = args
+        self.cfg = load(args.config)
+        self.run_id = topics.check_run_id(args.run_id)
+        self.tag = run_tag(self.run_id)
+        self.side = make_side(self.cfg, role, args.controller, self.tag)
+        self.other = "slave" if role == "master" else "master"
+        self.rx = Receiver(KIND_SLAVE if role == "master" else KIND_MASTER, self.tag)
+        self.rx_lock = threading.Lock()
+        self.stop = threading.Event()
+        self.events: list[dict[str, Any]] = []
+        self.clock: RunClock | None = None
+        self.ticker: Ticker | None = None
+        self.sync: dict[str, float] = {}
+        self.rows: list[tuple[float, ...]] = []
+        self.ks: list[int] = []
+        self.refs: list[tuple[float, float, float, float]] = []
+        self.published = 0
+        self.exit_code = 0
+        out = args.out
+        rrd = None if args.no_rerun else out / f"{role}.rrd"
+        self.log = LiveLog(role, self.run_id, rrd, None if args.no_rerun else args.rerun_url, mode="pump")
+
+    # -------------------------------------------------------------- callbacks
+
+    def _now(self) -> float:
+        return self.clock.now() if self.clock is not None else math.nan
+
+    def on_packet(self, sample: zenoh.Sample) -> None:
+        data = sample.payload.to_bytes()
+        with self.rx_lock:
+            self.rx.offer(data, self._now())
+
+    def on_alive(self, sample: zenoh.Sample) -> None:
+        who = str(sample.key_expr).rsplit("/", 1)[-1]
+        if who == self.role:
+            return
+        gone = sample.kind == zenoh.SampleKind.DELETE
+        self.note(f"{who} {'gone' if gone else 'present'} (liveliness)", "WARN" if gone else "INFO")
+
+    def note(self, text: str, level: str = "INFO") -> None:
+        t = self._now()
+        self.events.append({"t": None if math.isnan(t) else t, "level": level, "text": text})
+        print(f"[{self.role}] {text}", file=sys.stderr, flush=True)
+        self.log.event(0.0 if math.isnan(t) else t, text, level)
+
+    # -------------------------------------------------------------- main loop
+
+    def run(self) -> int:
+        args = self.args
+        done = set_realtime(args.rt_priority, args.cpu)
+        for d in done:
+            self.note(d)
+        self._declare_logging()
+        with zenoh.open(zenoh_config(args)) as session:
+            token = session.liveliness().declare_token(topics.alive(self.run_id, self.role))
+            alive_sub = session.liveliness().declare_subscriber(topics.alive(self.run_id), self.on_alive, history=True)
+            if args.t0 is not None:
+                t0, offset, rtt = args.t0, 0.0, 0.0
+            else:
+                t0, offset, rtt = origin.fetch(session, self.run_id, self.stop)
+            self.clock = RunClock(t0, offset)
+            self.sync = {"t0_unix": t0, "clock_offset_s": offset, "clock_rtt_s": rtt}
+            sub = session.declare_subscriber(topics.data(self.run_id, self._rx_dir(), "delayed"), self.on_packet)
+            pub = publisher(session, topics.data(self.run_id, self._tx_dir(), "raw"))
+            status = session.declare_publisher(topics.status(self.run_id, self.role))
+            try:
+                self._loop(pub, status)
+            finally:
+                sub.undeclare()
+                alive_sub.undeclare()
+                token.undeclare()
+        return self.exit_code
+
+    def _rx_dir(self) -> str:
+        return "s2m" if self.role == "master" else "m2s"
+
+    def _tx_dir(self) -> str:
+        return "m2s" if self.role == "master" else "s2m"
+
+    def _loop(self, pub: zenoh.Publisher, status: zenoh.Publisher) -> None:
+        side, rx, log, dt = self.side, self.rx, self.log, self.cfg.sim.dt
+        ticker = Ticker(self.clock, dt, self.args.spin_us * 1e-6)
+        self.ticker = ticker
+        n_end = math.inf if self.args.duration is None else round(self.args.duration / dt)
+        k = ticker.first_tick()
+        if k > 0:
+            self.note(f"joined late: first tick {k} (t = {k * dt:.3f} s); the arm starts from q0 there", "WARN")
+        rows, ks, refs = self.rows, self.ks, self.refs
+        arm = self.cfg.master.arm if self.role == "master" else self.cfg.slave.arm
+        while not self.stop.is_set() and k < n_end:
+            late, missed = ticker.wait(k)
+            if missed:
+                for _ in range(missed):
+                    side.advance()  # the plant moves on under the held torque; no catch-up control
+                k += missed
+                if k >= n_end:
+                    break
+            t = k * dt
+            tick = side.control(t, rx.latest)
+            pub.put(encode(tick.msg))
+            self.published += 1
+            side.advance()
+            rows.append(tick.log)
+            ks.append(k)
+            refs.append((*tick.xd, *tick.dxd))
+            log.row("side", t, (*tick.log, *tick.xd, late * 1e6))
+            if k % ARM_EVERY == 0:
+                q = tick.msg.q
+                log.strip(f"/arms/{self.role}", t, [[0.0, 0.0], list(elbow_position(arm, q)), list(tick.msg.x)])
+            if k % STATUS_EVERY == 0:
+                status.put(json.dumps(self._status(t)))
+            if not side.finite():
+                self.note("state is not finite: the controller diverged; stopping", "ERROR")
+                self.exit_code = 3
+                break
+            ticker.done(k)
+            log.pump(t)  # at most one Rerun send, in the slack before the next deadline
+            k += 1
+
+    def _status(self, t: float) -> dict[str, Any]:
+        """Once a second: counters and the last second's lateness (one percentile, ~50 us)."""
+        st = self.ticker.stats
+        with self.rx_lock:
+            rx = self.rx.stats()
+        return {
+            "name": self.role, "t": t, "published": self.published, "rx": rx,
+            "overruns": st.overruns, "skipped": st.skipped,
+            "lateness_us_last_s": summary(st.lateness_us[-STATUS_EVERY:]),
+        }  # fmt: skip
+
+    def _declare_logging(self) -> None:
+        log, role = self.log, self.role
+        layout = []
+        col = 0
+        offsets = {}
+        for name, w in LOG_COLUMNS:
+            offsets[name] = (col, w)
+            col += w
+        xy = ["x", "y"]
+
+        def ent(path: str, name: str, names: list[str]) -> None:
+            first, w = offsets[name]
+            layout.append((path, first, w, names))
+
+        ent(f"/x/{role}", "x", xy)
+        ent(f"/q/{role}", "q", ["q1", "q2"])
+        ent(f"/dq/{role}", "dq", ["dq1", "dq2"])
+        ent(f"/tau/{role}", "tau", ["tau1", "tau2"])
+        if role == "master":
+            ent("/force/f_h", "f_meas", xy)
+            ent("/force/F_s_hat", "f_coupling", xy)
+        else:
+            ent("/force/f_e", "f_coupling", xy)
+        layout.append((f"/dob/{role}", offsets["d_hat"][0], 4, ["d_hat1", "d_hat2", "d1", "d2"]))
+        ent(f"/anfis/{role}", "w_norm", ["|W|"])
+        ent(f"/delay/{role}_remote_age", "remote_age", ["age of newest remote packet"])
+        if role == "master":
+            layout.append(("/x/desired", col, 2, xy))
+        layout.append((f"/timing/{role}_lateness", col + 4, 1, ["tick lateness"]))
+        log.table("side", layout)
+        if role == "master":
+            log.blueprint(side_blueprint())
+
+    # -------------------------------------------------------------- results
+
+    def results(self) -> dict[str, Any]:
+        st = self.ticker.stats if self.ticker else None
+        with self.rx_lock:
+            rx = self.rx.stats()
+            delays = self.rx.delays
+        return {
+            "name": self.role,
+            "controller": self.args.controller,
+            "run_id": self.run_id,
+            **self.sync,
+            "ticks": len(self.ks),
+            "overruns": st.overruns if st else 0,
+            "skipped": st.skipped if st else 0,
+            "lateness_us": summary(st.lateness_us if st else []),
+            "work_us": summary(st.work_us if st else []),
+            "cpu_s": time.process_time(),
+            "published": self.published,
+            "packets": rx,
+            "one_way_delay_s": summary(delays),
+            "events": self.events,
+            "exit_code": self.exit_code,
+        }
+
+    def save(self) -> None:
+        """Stats JSON and the full trace; called on every exit path."""
+        out = self.args.out
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / f"{self.role}.json", self.results())
+        n = len(self.rows)
+        with self.rx_lock:
+            log = list(self.rx.delay_log)
+        np.savez(
+            out / f"{self.role}_trace.npz",
+            k=np.array(self.ks, dtype=np.int64),
+            rows=np.array(self.rows, dtype=float).reshape(n, -1),
+            refs=np.array(self.refs, dtype=float).reshape(n, 4),
+            rx_seq=np.array([s for s, _ in log], dtype=np.int64),
+            rx_delay=np.array([d for _, d in log], dtype=float),
+            lateness_us=np.array(self.ticker.stats.lateness_us if self.ticker else [], dtype=float),
+        )
+
+
+def main(role: Role, argv: list[str] | None = None) -> int:
+    args = parser(role).parse_args(argv)
+    # The logger thread and Zenoh callbacks share the GIL with the loop; the
+    # default 5 ms switch interval would let a 40 ms log batch stall a 1 ms tick.
+    sys.setswitchinterval(args.switch_interval_us * 1e-6)
+    try:
+        proc = SideProcess(role, args)
+    except (ConfigError, ValueError) as err:
+        print(f"{role}: error: {err}", file=sys.stderr)
+        return 2
+
+    def on_signal(signum: int, frame: object) -> None:
+        proc.stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    t_start = time.monotonic()
+    try:
+        code = proc.run()
+    except (OSError, ValueError, TimeoutError) as err:
+        print(f"{role}: error: {err}", file=sys.stderr)
+        code = 2
+    finally:
+        proc.save()
+        proc.log.close()
+    print(f"[{role}] stopped after {time.monotonic() - t_start:.1f} s, exit {code}", file=sys.stderr, flush=True)
+    return code

@@ -1,0 +1,84 @@
+"""Zenoh deployment flags (in the style of zenoh-python's examples) into a ``zenoh.Config``.
+
+Every process takes the same flags: ``--connect`` / ``--listen`` ENDPOINT
+(repeatable), ``--mode peer|client|router``, ``--no-multicast-scouting`` and
+``--zenoh-config FILE`` (a JSON5 Zenoh config, e.g. with credentials, ACL and
+TLS; the flags are applied on top of it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import zenoh
+
+# A peer that loses its last link notices within the lease; 10 s (Zenoh's
+# default) is too slow for a teleoperator, so default to 1 s unless a config
+# file says otherwise.
+DEFAULT_LEASE_MS = 1000
+
+
+def add_zenoh_args(p: argparse.ArgumentParser, default_mode: str) -> None:
+    g = p.add_argument_group("zenoh")
+    g.add_argument(
+        "--mode",
+        choices=("peer", "client", "router"),
+        default=default_mode,
+        help=f"zenoh session mode (default: {default_mode})",
+    )
+    g.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    g.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
+    )
+    g.add_argument(
+        "--no-multicast-scouting",
+        action="store_true",
+        help="disable multicast scouting (explicit endpoints only; teleop run always sets it)",
+    )
+    g.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
+                   help="zenoh JSON5 config file applied before the flags (auth, ACL, TLS, ...)")  # fmt: skip
+
+
+def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
+    """Build the session config from the parsed flags (raises ValueError on a bad file)."""
+    if args.zenoh_config is not None:
+        try:
+            cfg = zenoh.Config.from_file(str(args.zenoh_config))
+        except Exception as err:  # zenoh raises its own error type with a useful message
+            raise ValueError(f"--zenoh-config {args.zenoh_config}: {err}") from None
+    else:
+        cfg = zenoh.Config()
+        cfg.insert_json5("transport/link/tx/lease", str(DEFAULT_LEASE_MS))
+    cfg.insert_json5("mode", json.dumps(args.mode))
+    if args.connect:
+        cfg.insert_json5("connect/endpoints", json.dumps(args.connect))
+    if args.listen:
+        cfg.insert_json5("listen/endpoints", json.dumps(args.listen))
+    if args.no_multicast_scouting:
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        cfg.insert_json5("scouting/gossip/enabled", "false")
+    return cfg
+
+
+def publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """A real-time data publisher: BLOCK congestion control, so a scheduler stall
+    never silently drops a burst (express + DROP lost ~19-message bursts here)."""
+    return session.declare_publisher(
+        key,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+        priority=zenoh.Priority.REAL_TIME,
+        express=True,
+        reliability=zenoh.Reliability.RELIABLE,
+    )
