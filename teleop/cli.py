@@ -92,6 +92,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--check", type=Path, metavar="FILE", help="validate FILE and print the effective config (defaults filled in)"
     )
 
+    from teleop import runner
+
+    runner.add_parser(sub)
+    for name, what in (("master", "the master side"), ("slave", "the slave side"), ("channel", "the delaying channel")):
+        sub.add_parser(
+            name,
+            help=f"run {what} as a standalone process (same as python -m {name}; --help for flags)",
+            add_help=False,
+        )
+
     b = sub.add_parser(
         "bench",
         help="measure per-side step cost and the offline real-time factor",
@@ -121,6 +131,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] in ("master", "slave"):
+        from teleop.sideproc import main as side_main
+
+        return side_main(argv[0], argv[1:])
+    if argv and argv[0] == "channel":
+        from channel.process import main as channel_main
+
+        return channel_main(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         if args.command == "config":
@@ -137,6 +156,10 @@ def main(argv: list[str] | None = None) -> int:
         from teleop import simcmd
 
         return simcmd.main(cfg, args.controller, args.duration, args.seed, args.out, args.rrd, not args.no_figures)
+    if args.command == "run":
+        from teleop import runner
+
+        return runner.main(cfg, args)
     if args.command == "bench":
         from teleop import bench
 

@@ -43,7 +43,7 @@ class LiveLog:
         run_id: str,
         file: Path | None,
         grpc_url: str | None,
-        period: float = 0.04,
+        period: float = 0.2,
         mode: str = "thread",
     ) -> None:
         self.name = name

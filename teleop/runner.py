@@ -1,0 +1,401 @@
+"""``teleop run``: a Rerun hub, then channel, slave and master as three child processes.
+
+Order of events: validate the config; start the Rerun hub (``serve``: web
+viewer, ``spawn``: native viewer) and wait for its port; start the channel
+(Zenoh router on a free loopback port, the run's time origin) and wait for its
+port; start slave and master as Zenoh clients of it; wait until all three hold
+their liveliness tokens and the channel has fixed the origin; run for
+``--duration`` (the children stop themselves) or until Ctrl-C (forwarded as
+SIGINT: every child flushes and exits 0). A child that dies early makes the
+run stop the others and exit 1, naming it. At the end the per-process
+statistics and traces become ``OUT/run.json`` and the per-process .rrd files
+are merged into one recording.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.parse
+import uuid
+from pathlib import Path
+from typing import Any
+
+from common.config import Config
+from common.controller import CONTROLLERS
+from teleop import topics
+from teleop.stats import write_json
+
+NAMES = ("channel", "slave", "master")
+PREFIX = {"channel": "channel", "slave": "slave  ", "master": "master "}
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    r = sub.add_parser(
+        "run",
+        help="run master, slave and channel as three real-time processes with live Rerun",
+        description="Start a Rerun hub, then channel, slave and master as child processes on Zenoh "
+        "(loopback, explicit endpoints), run, stop them cleanly and write OUT/run.json.",
+    )
+    r.add_argument("--config", type=Path, default=None, metavar="FILE", help="TOML config")
+    r.add_argument("--controller", choices=CONTROLLERS, default="anfis-dob", help="controller (default: anfis-dob)")
+    r.add_argument("--duration", type=float, default=20.0, metavar="S", help="run length [s] (default: 20)")
+    r.add_argument("--seed", type=int, default=1, help="seed of the channel's delay draws (default: 1)")
+    r.add_argument("--out", type=Path, default=Path("out/run"), metavar="DIR", help="output folder (default: out/run)")
+    r.add_argument("--run-id", default=None, help="run id (default: generated)")
+    r.add_argument(
+        "--rerun",
+        nargs="+",
+        default=["serve"],
+        metavar="MODE",
+        help="serve (web viewer on localhost, default), spawn (native viewer, needs a display), "
+        "connect URL, save FILE.rrd (also save:FILE), or off",
+    )
+    r.add_argument("--web-port", type=int, default=9090, help="web viewer port for --rerun serve (default: 9090)")
+    r.add_argument("--grpc-port", type=int, default=None, help="Rerun hub gRPC port (default: a free port)")
+    r.add_argument("--zenoh-port", type=int, default=None, help="channel's Zenoh listen port (default: a free port)")
+    r.add_argument(
+        "--zenoh-config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="zenoh JSON5 config given to all three processes",
+    )
+    r.add_argument("--rt-priority", type=int, default=None, metavar="N", help="SCHED_FIFO priority for master/slave")
+    r.add_argument("--pin", action="store_true", help="pin master to CPU 0 and slave to CPU 1")
+    r.add_argument("--connect-timeout", type=float, default=60.0, metavar="S",
+                   help="give up if the processes are not all connected after S s (default: 60)")  # fmt: skip
+
+
+def parse_rerun(tokens: list[str]) -> tuple[str, str | None]:
+    """(mode, argument) from ``--rerun`` tokens; raises ValueError with a clear message."""
+    first = tokens[0]
+    if ":" in first and first.split(":", 1)[0] in ("save", "connect"):
+        mode, arg = first.split(":", 1)
+        rest = tokens[1:]
+    else:
+        mode, arg = first, (tokens[1] if len(tokens) > 1 else None)
+        rest = tokens[2:]
+    if rest or mode not in ("serve", "spawn", "connect", "save", "off"):
+        raise ValueError(f"--rerun: expected serve | spawn | connect URL | save FILE | off, got {' '.join(tokens)!r}")
+    if mode in ("connect", "save") and not arg:
+        raise ValueError(f"--rerun {mode}: needs {'a URL' if mode == 'connect' else 'a FILE'}")
+    if mode in ("serve", "spawn", "off") and arg:
+        raise ValueError(f"--rerun {mode}: takes no argument, got {arg!r}")
+    return mode, arg
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_port(port: int, timeout: float, alive: Any = None) -> bool:
+    """Poll until something accepts TCP connections on 127.0.0.1:port."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if alive is not None and alive.poll() is not None:
+            return False
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                return True
+        except OSError:
+            time.sleep(0.05)
+    return False
+
+
+def rerun_binary() -> str:
+    exe = Path(sys.executable).parent / "rerun"
+    return str(exe) if exe.exists() else "rerun"
+
+
+class Child:
+    """A child process whose stderr is copied to OUT/<name>.log and to ours, prefixed."""
+
+    def __init__(self, name: str, argv: list[str], out: Path) -> None:
+        self.name = name
+        self.log_path = out / f"{name}.log"
+        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.PIPE, start_new_session=True)  # fmt: skip
+        self._relay = threading.Thread(target=self._copy, daemon=True)
+        self._relay.start()
+
+    def _copy(self) -> None:
+        with self.log_path.open("wb") as f:
+            for line in self.proc.stderr:
+                f.write(line)
+                f.flush()
+                text = line.decode("utf-8", "replace").rstrip()
+                if text.startswith("[") or "error" in text.lower() or "Traceback" in text:
+                    print(f"{PREFIX.get(self.name, self.name)} | {text}", file=sys.stderr, flush=True)
+
+    def signal(self, sig: int) -> None:
+        if self.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                self.proc.send_signal(sig)
+
+    def describe_exit(self) -> str:
+        rc = self.proc.returncode
+        if rc is None:
+            return "still running"
+        if rc < 0:
+            return f"killed by {signal.Signals(-rc).name}"
+        return f"exit code {rc}"
+
+
+def _stop_all(children: list[Child], grace: float = 10.0) -> None:
+    for c in children:
+        c.signal(signal.SIGINT)
+    deadline = time.monotonic() + grace
+    for c in children:
+        try:
+            c.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            c.proc.kill()
+            c.proc.wait()
+
+
+def _wait_connected(endpoint: str, run_id: str, zenoh_config: Path | None, timeout: float,
+                    children: list[Child]) -> tuple[float | None, str | None]:  # fmt: skip
+    """Watch liveliness and the origin from a client session: (t0, error)."""
+    import zenoh
+
+    from teleop import origin as origin_mod
+
+    cfg = zenoh.Config.from_file(str(zenoh_config)) if zenoh_config else zenoh.Config()
+    cfg.insert_json5("mode", '"client"')
+    cfg.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    seen: set[str] = set()
+    with zenoh.open(cfg) as s:
+        sub = s.liveliness().declare_subscriber(
+            topics.alive(run_id), lambda smp: seen.add(str(smp.key_expr).rsplit("/", 1)[-1]), history=True
+        )
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for c in children:
+                if c.proc.poll() is not None:
+                    return None, f"{c.name} exited while connecting ({c.describe_exit()}); see {c.log_path}"
+            if seen >= set(NAMES):
+                try:
+                    t0, _, _ = origin_mod.fetch(s, run_id, threading.Event(), timeout_s=5.0, samples=1)
+                    sub.undeclare()
+                    return t0, None
+                except TimeoutError:
+                    pass
+            time.sleep(0.05)
+        sub.undeclare()
+    missing = sorted(set(NAMES) - seen)
+    return None, f"not connected after {timeout:.0f} s: no liveliness from {', '.join(missing)}"
+
+
+def main(cfg: Config, args: argparse.Namespace) -> int:
+    try:
+        mode, arg = parse_rerun(args.rerun)
+        run_id = topics.check_run_id(args.run_id or f"run-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:4]}")
+    except ValueError as err:
+        print(f"teleop run: {err}", file=sys.stderr)
+        return 2
+    if args.duration <= 0:
+        print("teleop run: --duration must be > 0", file=sys.stderr)
+        return 2
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("master.json", "slave.json", "channel.json", "run.json", "pids.json"):
+        (out / stale).unlink(missing_ok=True)
+    hub: subprocess.Popen | None = None
+    grpc_url: str | None = None
+    if mode in ("serve", "spawn"):
+        if mode == "spawn" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            print("teleop run: --rerun spawn needs a display (DISPLAY is not set); use --rerun serve", file=sys.stderr)
+            return 2
+        gport = args.grpc_port or free_port()
+        cmd = [rerun_binary(), "--port", str(gport), "--bind", "127.0.0.1", "--expect-data-soon"]
+        if mode == "serve":
+            cmd += ["--serve-web", "--web-viewer-port", str(args.web_port), "--server-memory-limit", "2GiB"]
+        hub = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=(out / "rerun.log").open("wb"),
+                               stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+        if not wait_port(gport, 20.0, hub):
+            print(
+                f"teleop run: the Rerun hub did not come up on port {gport}; see {out / 'rerun.log'}", file=sys.stderr
+            )
+            hub.kill()
+            return 1
+        grpc_url = f"rerun+http://127.0.0.1:{gport}/proxy"
+        if mode == "serve":
+            q = urllib.parse.quote(grpc_url, safe="")
+            print(f"teleop run: live viewer at http://127.0.0.1:{args.web_port}/?url={q}", flush=True)
+    elif mode == "connect":
+        grpc_url = arg
+
+    zport = args.zenoh_port or free_port()
+    endpoint = f"tcp/127.0.0.1:{zport}"
+    common = ["--run-id", run_id, "--duration", str(args.duration), "--out", str(out), "--no-multicast-scouting"]
+    if args.config is not None:
+        common += ["--config", str(args.config)]
+    if args.zenoh_config is not None:
+        common += ["--zenoh-config", str(args.zenoh_config)]
+    if mode == "off":
+        common += ["--no-rerun"]
+    elif grpc_url:
+        common += ["--rerun-url", grpc_url]
+    py = [sys.executable, "-m"]
+    children: list[Child] = []
+    t_start = time.monotonic()
+    code = 1
+    failure: str | None = None
+    interrupted = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        interrupted.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        ch_args = ["channel", "--listen", endpoint, "--mode", "router", "--seed", str(args.seed)]
+        ch = Child("channel", [*py, *ch_args, *common], out)
+        children.append(ch)
+        if not wait_port(zport, 30.0, ch.proc):
+            failure = f"channel did not listen on {endpoint} ({ch.describe_exit()}); see {ch.log_path}"
+        else:
+            side = ["--connect", endpoint, "--mode", "client", "--controller", args.controller]
+            for i, name in enumerate(("slave", "master")):
+                extra = []
+                if args.rt_priority is not None:
+                    extra += ["--rt-priority", str(args.rt_priority)]
+                if args.pin:
+                    extra += ["--cpu", str(1 - i)]
+                children.append(Child(name, [*py, name, *side, *extra, *common], out))
+            write_json(out / "pids.json", {c.name: c.proc.pid for c in children} | {"supervisor": os.getpid()})
+            t0, failure = _wait_connected(endpoint, run_id, args.zenoh_config, args.connect_timeout, children)
+            if failure is None:
+                print(f"teleop run: {run_id}: channel, slave and master connected; origin in "
+                      f"{t0 - time.time():.2f} s; running {args.duration:g} s (Ctrl-C stops)", flush=True)  # fmt: skip
+                failure = _supervise(children, t0, args.duration, interrupted)
+        if failure is None:
+            code = 0
+    finally:
+        _stop_all(children)
+        for s, h in old.items():
+            signal.signal(s, h)
+    if failure is None:
+        bad = [c for c in children if c.proc.returncode != 0]
+        if bad:
+            failure = "; ".join(f"{c.name} {c.describe_exit()}" for c in bad)
+            code = 1
+    doc = _compose(cfg, args, out, run_id, failure, time.monotonic() - t_start)
+    write_json(out / "run.json", doc)
+    merged = _merge_recordings(out, mode, arg) if mode != "off" else None
+    _print_summary(doc, out, merged)
+    if failure:
+        print(f"teleop run: FAILED: {failure}", file=sys.stderr)
+    if hub is not None:
+        if mode == "serve" and sys.stdin.isatty() and not interrupted.is_set() and failure is None:
+            print("teleop run: the viewer stays up; Ctrl-C to close it", flush=True)
+            with contextlib.suppress(KeyboardInterrupt):
+                hub.wait()
+        if mode == "serve":
+            hub.terminate()
+            hub.wait(timeout=10)
+    return code
+
+
+def _supervise(children: list[Child], t0: float, duration: float, interrupted: threading.Event) -> str | None:
+    """Wait for the run to end; a child that exits early is a failure named in the result."""
+    end = t0 + duration
+    while True:
+        if interrupted.is_set():
+            return None
+        now = time.time()
+        for c in children:
+            rc = c.proc.poll()
+            if rc is None:
+                continue
+            # Sides stop at the end of the run, the channel 1 s after; earlier is a death.
+            due = end + (1.0 if c.name == "channel" else 0.0) - 0.25
+            if rc != 0 or now < due:
+                return f"{c.name} died at t = {now - t0:.2f} s ({c.describe_exit()}); see {c.log_path}"
+        if all(c.proc.poll() is not None for c in children):
+            return None
+        time.sleep(0.05)
+
+
+def _compose(cfg: Config, args: argparse.Namespace, out: Path, run_id: str, failure: str | None,
+             wall_s: float) -> dict[str, Any]:  # fmt: skip
+    processes: dict[str, Any] = {}
+    for name in NAMES:
+        p = out / f"{name}.json"
+        if p.exists():
+            try:
+                processes[name] = json.loads(p.read_text())
+            except ValueError:
+                processes[name] = {"error": f"unreadable {p.name}"}
+        else:
+            processes[name] = {"error": "no stats written (the process died before it could)"}
+    metrics: dict[str, Any] = {}
+    if all((out / f).exists() for f in ("master_trace.npz", "slave_trace.npz", "channel_trace.npz")):
+        from teleop.runmetrics import live_metrics
+
+        try:
+            metrics = live_metrics(cfg, out, args.controller, args.seed, processes)
+        except (ValueError, KeyError, OSError) as err:
+            metrics = {"error": f"cannot compute metrics: {err}"}
+    return {
+        "run_id": run_id,
+        "controller": args.controller,
+        "duration_s": args.duration,
+        "seed": args.seed,
+        "wall_s": wall_s,
+        "ok": failure is None,
+        "failure": failure,
+        "processes": processes,
+        "metrics": metrics,
+    }
+
+
+def _merge_recordings(out: Path, mode: str, arg: str | None) -> Path | None:
+    parts = [out / f"{n}.rrd" for n in ("master", "slave", "channel") if (out / f"{n}.rrd").exists()]
+    if not parts:
+        return None
+    target = Path(arg) if mode == "save" and arg else out / "recording.rrd"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run([rerun_binary(), "rrd", "merge", "--continue-on-error", *map(str, parts), "-o", str(target)],
+                       capture_output=True, text=True)  # fmt: skip
+    if r.returncode != 0:
+        print(f"teleop run: merging the recordings failed: {r.stderr.strip()[-500:]}", file=sys.stderr)
+        return None
+    return target
+
+
+def _print_summary(doc: dict[str, Any], out: Path, merged: Path | None) -> None:
+    p = doc["processes"]
+    for name in ("master", "slave"):
+        s = p.get(name, {})
+        if "lateness_us" in s:
+            lat = s["lateness_us"]
+            pk = s["packets"]
+            print(f"{name:<7} ticks {s['ticks']:>6}  overruns {s['overruns']:>4}  skipped {s['skipped']:>4}  "
+                  f"lateness p50 {lat['p50']:.0f} p99 {lat['p99']:.0f} max {lat['max']:.0f} us  "
+                  f"packets {pk['received']} in, {pk['accepted']} accepted, rejected {pk['rejected']}")  # fmt: skip
+    c = p.get("channel", {})
+    if "release_error_us" in c:
+        e = c["release_error_us"]
+        print(f"channel release error p50 {e['p50']:.0f} p99 {e['p99']:.0f} max {e['max']:.0f} us; "
+              + "; ".join(f"{d}: {v['in']} in, {v['delivered']} out, dropped {v['dropped']}, "
+                          f"delay mean {1e3 * (v['delay_s']['mean'] or 0):.1f} ms"
+                          for d, v in c.get("directions", {}).items()))  # fmt: skip
+    m = doc.get("metrics", {})
+    if "slave_impedance_rmse_m" in m:
+        x = m["transport_extra_latency_us"]
+        print(f"metrics: slave impedance {1e3 * m['slave_impedance_rmse_m']:.3f} mm, master impedance "
+              f"{1e3 * m['master_impedance_rmse_m']:.3f} mm, force {m['force_rmse_n']:.3f} N; transport adds "
+              f"p50 {x['m2s']['p50']:.0f} / p99 {x['m2s']['p99']:.0f} us (m2s)")  # fmt: skip
+    print(f"wrote {out / 'run.json'}" + (f" and {merged}" if merged else ""))

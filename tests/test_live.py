@@ -1,0 +1,151 @@
+"""Real processes, real Zenoh on loopback, real files: ``teleop run`` end to end."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from common.config import Config
+from common.lockstep import simulate
+from common.metrics import compute
+
+ROOT = Path(__file__).resolve().parents[1]
+TELEOP = [sys.executable, "-m", "teleop"]
+LAW = stats.foldnorm(0.1 / 0.01, scale=0.01)
+
+
+@pytest.fixture(scope="module")
+def live_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess]:
+    out = tmp_path_factory.mktemp("live")
+    r = subprocess.run([*TELEOP, "run", "--duration", "10", "--rerun", f"save:{out / 'all.rrd'}", "--out", str(out)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=180)  # fmt: skip
+    return out, r
+
+
+def test_run_exits_zero_and_every_process_exits_zero(live_run) -> None:
+    out, r = live_run
+    assert r.returncode == 0, r.stderr[-3000:]
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["ok"] is True and doc["failure"] is None
+    for name in ("master", "slave"):
+        p = doc["processes"][name]
+        assert p["exit_code"] == 0
+        assert p["ticks"] > 9000  # 10 s at 1 kHz, minus the few skipped by the overrun policy
+        assert set(p["lateness_us"]) >= {"p50", "p99", "max"}
+        assert p["packets"]["accepted"] > 500
+        assert p["packets"]["received"] == p["packets"]["accepted"] + sum(p["packets"]["rejected"].values())
+    ch = doc["processes"]["channel"]
+    assert set(ch["release_error_us"]) >= {"p50", "p99", "max"}
+    for d in ("m2s", "s2m"):
+        v = ch["directions"][d]
+        assert v["in"] > 9000 and v["delivered"] + sum(v["dropped"].values()) <= v["in"]
+
+
+def test_delays_the_slave_measured_follow_the_injected_law(live_run) -> None:
+    out, _ = live_run
+    slave = np.load(out / "slave_trace.npz")
+    measured = slave["rx_delay"]
+    assert len(measured) > 9000
+    # A 500-sample KS test tolerates the sub-millisecond transport latency on top
+    # of the injected delay, and still rejects a wrong law (see the next assert).
+    sample = np.random.default_rng(0).choice(measured, 500, replace=False)
+    assert stats.kstest(sample, LAW.cdf).pvalue > 0.01
+    assert stats.kstest(sample + 0.01, LAW.cdf).pvalue < 1e-6
+    applied = np.load(out / "channel_trace.npz")["m2s_delay"]
+    assert stats.kstest(applied, LAW.cdf).pvalue > 0.01  # the channel's draws themselves, all of them
+
+
+def test_tracking_metrics_match_the_offline_simulator(live_run) -> None:
+    out, _ = live_run
+    live = json.loads((out / "run.json").read_text())["metrics"]
+    cfg = Config()
+    off = compute(cfg, simulate(replace(cfg, sim=replace(cfg.sim, duration=10.0)), "anfis-dob", 1))
+    assert live["diverged"] is False
+    for key in ("slave_impedance_rmse_m", "master_impedance_rmse_m", "master_slave_rmse_m", "force_rmse_n"):
+        assert np.isfinite(live[key])
+        assert 0.33 * off[key] < live[key] < 3.0 * off[key], (key, live[key], off[key])
+    assert live["transport_extra_latency_us"]["m2s"]["count"] > 9000
+
+
+def test_recording_holds_one_recording_with_all_three_processes(live_run) -> None:
+    from rerun.chunk import RrdReader
+
+    out, _ = live_run
+    reader = RrdReader(str(out / "all.rrd"))
+    recs = reader.recordings()
+    assert len(recs) == 1 and recs[0].application_id == "teleop"
+    rows: dict[str, int] = {}
+    for ch in RrdReader(str(out / "all.rrd")).stream():
+        if not ch.is_static:
+            rows[ch.entity_path] = rows.get(ch.entity_path, 0) + ch.to_record_batch().num_rows
+    ticks = {n: json.loads((out / "run.json").read_text())["processes"][n]["ticks"] for n in ("master", "slave")}
+    assert rows["/x/master"] == ticks["master"]  # every tick reached the recording
+    assert rows["/x/slave"] == ticks["slave"]
+    assert rows["/delay/channel_m2s"] > 9000
+    assert rows["/timing/channel_release_error"] > 18000
+    assert rows["/arms/slave"] > 250
+
+
+def test_killing_a_child_fails_the_run_fast_and_names_it(tmp_path: Path) -> None:
+    proc = subprocess.Popen([*TELEOP, "run", "--duration", "120", "--rerun", "off", "--out", str(tmp_path)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 90
+        while not (tmp_path / "pids.json").exists() or not (tmp_path / "slave.log").exists():
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.1)
+        line = proc.stdout.readline()  # "... connected; ..." once all three are up
+        assert "connected" in line, line
+        time.sleep(1.0)
+        pids = json.loads((tmp_path / "pids.json").read_text())
+        t_kill = time.monotonic()
+        os.kill(pids["slave"], signal.SIGKILL)
+        _, err = proc.communicate(timeout=30)
+        assert time.monotonic() - t_kill < 15
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1
+    assert "slave died" in err and "SIGKILL" in err
+    doc = json.loads((tmp_path / "run.json").read_text())
+    assert doc["ok"] is False and "slave" in doc["failure"]
+    for name in ("master", "channel"):  # the survivors were stopped cleanly and reported
+        assert "error" not in doc["processes"][name]
+
+
+def test_bad_config_stops_the_run_before_any_process_starts(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[channel.m2s.delay]\nstd = -1.0\n")
+    r = subprocess.run([*TELEOP, "run", "--config", str(bad), "--out", str(tmp_path / "o"), "--rerun", "off"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert r.returncode == 2
+    assert "channel.m2s.delay.std" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("tokens,expected", [
+    (["serve"], ("serve", None)), (["off"], ("off", None)), (["save:/x/y.rrd"], ("save", "/x/y.rrd")),
+    (["save", "f.rrd"], ("save", "f.rrd")), (["connect", "rerun+http://h:1/proxy"], ("connect", "rerun+http://h:1/proxy")),
+])  # fmt: skip
+def test_rerun_sink_choices_parse(tokens, expected) -> None:
+    from teleop.runner import parse_rerun
+
+    assert parse_rerun(tokens) == expected
+
+
+@pytest.mark.parametrize("tokens", [["save"], ["spawn", "x"], ["bogus"], ["connect"], ["off", "a", "b"]])
+def test_bad_rerun_sink_choices_are_explained(tokens) -> None:
+    from teleop.runner import parse_rerun
+
+    with pytest.raises(ValueError, match="--rerun"):
+        parse_rerun(tokens)
