@@ -113,6 +113,27 @@ def wait_port(port: int, timeout: float, alive: Any = None) -> bool:
     return False
 
 
+def port_free(port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def _kill_group(p: subprocess.Popen) -> None:
+    """Stop a child and everything it spawned (the venv's ``rerun`` is a wrapper around the binary)."""
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(p.pid, signal.SIGTERM)
+    try:
+        p.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
+
+
 def rerun_binary() -> str:
     exe = Path(sys.executable).parent / "rerun"
     return str(exe) if exe.exists() else "rerun"
@@ -219,6 +240,10 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
             print("teleop run: --rerun spawn needs a display (DISPLAY is not set); use --rerun serve", file=sys.stderr)
             return 2
         gport = args.grpc_port or free_port()
+        if mode == "serve" and not port_free(args.web_port):
+            web = free_port()
+            print(f"teleop run: web port {args.web_port} is busy; using {web}", file=sys.stderr)
+            args.web_port = web
         cmd = [rerun_binary(), "--port", str(gport), "--bind", "127.0.0.1", "--expect-data-soon"]
         if mode == "serve":
             cmd += ["--serve-web", "--web-viewer-port", str(args.web_port), "--server-memory-limit", "2GiB"]
@@ -303,8 +328,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
             with contextlib.suppress(KeyboardInterrupt):
                 hub.wait()
         if mode == "serve":
-            hub.terminate()
-            hub.wait(timeout=10)
+            _kill_group(hub)
     return code
 
 
