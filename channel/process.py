@@ -33,11 +33,11 @@ from common.config import ConfigError, load
 from common.lockstep import channel_rngs
 from common.metrics import delay_stats
 from teleop import origin, topics
-from teleop.clock import RunClock
+from teleop.clock import RunClock, drop_realtime, set_realtime
 from teleop.live_log import LiveLog
 from teleop.sideproc import add_common_args
 from teleop.stats import summary, write_json
-from teleop.zsession import publisher, zenoh_config
+from teleop.zsession import open_session, publisher, zenoh_config
 
 _SEQ = struct.Struct("<Q")
 DIRECTIONS = ("m2s", "s2m")
@@ -62,6 +62,8 @@ def parser() -> argparse.ArgumentParser:
         metavar="US",
         help="busy-wait this long before each release instead of sleeping (default: 0)",
     )
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N", help="SCHED_FIFO priority (needs root)")
+    p.add_argument("--cpu", type=int, default=None, metavar="N", help="pin the process to CPU N")
     add_common_args(p, default_mode="router")
     return p  # fmt: skip
 
@@ -145,11 +147,13 @@ class ChannelProcess:
 
     def run(self) -> int:
         args = self.args
+        for d in set_realtime(args.rt_priority, args.cpu):
+            self.note(d)
         log = self.log
         log.table("m2s", [("/delay/channel_m2s", 0, 1, ["applied m2s delay"])])
         log.table("s2m", [("/delay/channel_s2m", 0, 1, ["applied s2m delay"])])
         log.table("release", [("/timing/channel_release_error", 0, 1, ["release error"])])
-        with zenoh.open(zenoh_config(args)) as session:
+        with open_session(zenoh_config(args), self.stop, args.connect_timeout) as session:
             pubs = {d: publisher(session, topics.data(self.run_id, d, "delayed")) for d in DIRECTIONS}
             status = session.declare_publisher(topics.status(self.run_id, "channel"))
             next_status = [0.0]
@@ -184,6 +188,7 @@ class ChannelProcess:
             try:
                 loop.run(should_stop)
             finally:
+                drop_realtime()
                 for s in subs:
                     s.undeclare()
                 token.undeclare()
@@ -231,6 +236,9 @@ class ChannelProcess:
             arrays[f"{name}_seq"] = np.array(d.seq, dtype=np.int64)
             arrays[f"{name}_arrival"] = np.array(d.arrival)
             arrays[f"{name}_delay"] = np.array(d.delay)
+            if self.loop is not None:
+                arrays[f"{name}_release_due"] = np.array(self.loop.release_due[name])
+                arrays[f"{name}_release_error"] = np.array(self.loop.release_error_s[name])
         np.savez(out / "channel_trace.npz", **arrays)
 
 
@@ -250,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     try:
         code = proc.run()
-    except (OSError, ValueError) as err:
+    except (OSError, ValueError, zenoh.ZError) as err:
         print(f"channel: error: {err}", file=sys.stderr)
         code = 2
     finally:

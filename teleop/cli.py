@@ -95,6 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
     from teleop import runner
 
     runner.add_parser(sub)
+    from teleop import router
+
+    router.add_parser(sub)
     for name, what in (("master", "the master side"), ("slave", "the slave side"), ("channel", "the delaying channel")):
         sub.add_parser(
             name,
@@ -148,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 sys.stdout.write(config_mod.to_toml(config_mod.load(args.check)))
             return 0
-        cfg = config_mod.load(args.config)
+        cfg = config_mod.load(getattr(args, "config", None))
     except ConfigError as err:
         print(f"teleop: config error: {err}", file=sys.stderr)
         return 2
@@ -156,6 +159,10 @@ def main(argv: list[str] | None = None) -> int:
         from teleop import simcmd
 
         return simcmd.main(cfg, args.controller, args.duration, args.seed, args.out, args.rrd, not args.no_figures)
+    if args.command == "router":
+        from teleop import router
+
+        return router.main(args)
     if args.command == "run":
         from teleop import runner
 

@@ -88,6 +88,15 @@ class Ticker:
             self.stats.overruns += 1
 
 
+def drop_realtime() -> None:
+    """Back to SCHED_OTHER (before shutdown work, so saving files never starves a peer)."""
+    try:
+        if os.sched_getscheduler(0) == os.SCHED_FIFO:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except OSError:
+        pass
+
+
 def set_realtime(priority: int | None, cpu: int | None) -> list[str]:
     """Apply SCHED_FIFO ``priority`` and CPU affinity; return what was done (raises OSError)."""
     done = []

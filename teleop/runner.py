@@ -69,7 +69,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="zenoh JSON5 config given to all three processes",
     )
-    r.add_argument("--rt-priority", type=int, default=None, metavar="N", help="SCHED_FIFO priority for master/slave")
+    r.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        metavar="N",
+        help="SCHED_FIFO priority for all three processes; the sides then sleep, never spin "
+        "(default: 10 where permitted, i.e. as root or with an RLIMIT_RTPRIO; else none)",
+    )
+    r.add_argument("--no-rt", action="store_true", help="never use SCHED_FIFO, even where permitted")
     r.add_argument("--pin", action="store_true", help="pin master to CPU 0 and slave to CPU 1")
     r.add_argument("--connect-timeout", type=float, default=60.0, metavar="S",
                    help="give up if the processes are not all connected after S s (default: 60)")  # fmt: skip
@@ -91,6 +99,13 @@ def parse_rerun(tokens: list[str]) -> tuple[str, str | None]:
     if mode in ("serve", "spawn", "off") and arg:
         raise ValueError(f"--rerun {mode}: takes no argument, got {arg!r}")
     return mode, arg
+
+
+def rt_permitted() -> bool:
+    """Whether this user may use SCHED_FIFO (root, or a non-zero RLIMIT_RTPRIO)."""
+    import resource
+
+    return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] > 0
 
 
 def free_port() -> int:
@@ -229,6 +244,10 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
     if args.duration <= 0:
         print("teleop run: --duration must be > 0", file=sys.stderr)
         return 2
+    if args.rt_priority is None and not args.no_rt and rt_permitted():
+        args.rt_priority = 10
+    elif args.no_rt:
+        args.rt_priority = None
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("master.json", "slave.json", "channel.json", "run.json", "pids.json"):
@@ -286,6 +305,8 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         ch_args = ["channel", "--listen", endpoint, "--mode", "router", "--seed", str(args.seed)]
+        if args.rt_priority is not None:
+            ch_args += ["--rt-priority", str(args.rt_priority)]
         ch = Child("channel", [*py, *ch_args, *common], out)
         children.append(ch)
         if not wait_port(zport, 30.0, ch.proc):
@@ -295,14 +316,16 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
             for i, name in enumerate(("slave", "master")):
                 extra = []
                 if args.rt_priority is not None:
-                    extra += ["--rt-priority", str(args.rt_priority)]
+                    # A spinning SCHED_FIFO loop would starve the other two processes on 2 cores.
+                    extra += ["--rt-priority", str(args.rt_priority), "--spin-us", "0"]
                 if args.pin:
                     extra += ["--cpu", str(1 - i)]
                 children.append(Child(name, [*py, name, *side, *extra, *common], out))
             write_json(out / "pids.json", {c.name: c.proc.pid for c in children} | {"supervisor": os.getpid()})
             t0, failure = _wait_connected(endpoint, run_id, args.zenoh_config, args.connect_timeout, children)
             if failure is None:
-                print(f"teleop run: {run_id}: channel, slave and master connected; origin in "
+                rt = f"SCHED_FIFO {args.rt_priority}" if args.rt_priority is not None else "no real-time priority"
+                print(f"teleop run: {run_id}: channel, slave and master connected ({rt}); origin in "
                       f"{t0 - time.time():.2f} s; running {args.duration:g} s (Ctrl-C stops)", flush=True)  # fmt: skip
                 failure = _supervise(children, t0, args.duration, interrupted)
         if failure is None:

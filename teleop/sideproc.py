@@ -32,10 +32,10 @@ from common.lockstep import make_side
 from common.receiver import Receiver
 from common.side import LOG_COLUMNS, Role
 from teleop import origin, topics
-from teleop.clock import RunClock, Ticker, set_realtime
+from teleop.clock import RunClock, Ticker, drop_realtime, set_realtime
 from teleop.live_log import LiveLog, side_blueprint
 from teleop.stats import summary, write_json
-from teleop.zsession import add_zenoh_args, publisher, zenoh_config
+from teleop.zsession import add_zenoh_args, open_session, publisher, zenoh_config
 
 ARM_EVERY = 33  # ticks between arm drawings (~30 Hz at 1 kHz)
 STATUS_EVERY = 1000  # ticks between status messages (1 Hz at 1 kHz)
@@ -146,7 +146,7 @@ class SideProcess:
         for d in done:
             self.note(d)
         self._declare_logging()
-        with zenoh.open(zenoh_config(args)) as session:
+        with open_session(zenoh_config(args), self.stop, args.connect_timeout) as session:
             token = session.liveliness().declare_token(topics.alive(self.run_id, self.role))
             alive_sub = session.liveliness().declare_subscriber(topics.alive(self.run_id), self.on_alive, history=True)
             if args.t0 is not None:
@@ -161,6 +161,7 @@ class SideProcess:
             try:
                 self._loop(pub, status)
             finally:
+                drop_realtime()
                 sub.undeclare()
                 alive_sub.undeclare()
                 token.undeclare()
@@ -292,7 +293,7 @@ class SideProcess:
         np.savez(
             out / f"{self.role}_trace.npz",
             k=np.array(self.ks, dtype=np.int64),
-            rows=np.array(self.rows, dtype=float).reshape(n, -1),
+            rows=np.array(self.rows, dtype=float).reshape(n, sum(w for _, w in LOG_COLUMNS)),
             refs=np.array(self.refs, dtype=float).reshape(n, 4),
             rx_seq=np.array([s for s, _ in log], dtype=np.int64),
             rx_delay=np.array([d for _, d in log], dtype=float),
@@ -319,7 +320,7 @@ def main(role: Role, argv: list[str] | None = None) -> int:
     t_start = time.monotonic()
     try:
         code = proc.run()
-    except (OSError, ValueError, TimeoutError) as err:
+    except (OSError, ValueError, TimeoutError, zenoh.ZError) as err:
         print(f"{role}: error: {err}", file=sys.stderr)
         code = 2
     finally:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import threading
+import time
 from pathlib import Path
 
 import zenoh
@@ -47,6 +49,13 @@ def add_zenoh_args(p: argparse.ArgumentParser, default_mode: str) -> None:
         action="store_true",
         help="disable multicast scouting (explicit endpoints only; teleop run always sets it)",
     )
+    g.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="keep retrying to reach a --connect endpoint for S s (default: 30)",
+    )
     g.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
                    help="zenoh JSON5 config file applied before the flags (auth, ACL, TLS, ...)")  # fmt: skip
 
@@ -70,6 +79,22 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
         cfg.insert_json5("scouting/multicast/enabled", "false")
         cfg.insert_json5("scouting/gossip/enabled", "false")
     return cfg
+
+
+def open_session(cfg: zenoh.Config, stop: threading.Event, timeout_s: float) -> zenoh.Session:
+    """Open a session, retrying while the endpoint it connects to is not up yet.
+
+    A Zenoh *client* whose router is not listening fails at once; a process
+    started before its peer (or a restarted channel) should wait instead.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return zenoh.open(cfg)
+        except zenoh.ZError as err:
+            if stop.is_set() or time.monotonic() > deadline:
+                raise zenoh.ZError(f"gave up after {timeout_s:.0f} s: {err}") from None
+            time.sleep(0.25)
 
 
 def publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:

@@ -78,3 +78,32 @@ def test_master_and_channel_on_one_host_slave_on_another(two_hosts, tmp_path: Pa
     assert abs(slave["clock_offset_s"]) < 0.01  # one machine: the NTP-style exchange finds ~0 offset
     assert 0.09 < slave["one_way_delay_s"]["mean"] < 0.11
     assert slave["t0_unix"] == master["t0_unix"]
+
+
+def test_router_alternative_all_three_as_clients(tmp_path: Path) -> None:
+    """A separate Zenoh router; channel, slave and master all connect to it as clients."""
+    from teleop.runner import free_port, wait_port
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    router = subprocess.Popen([sys.executable, "-m", "teleop", "router", "--listen", endpoint,
+                               "--no-multicast-scouting"], cwd=ROOT, stderr=subprocess.DEVNULL)  # fmt: skip
+    procs = []
+    try:
+        assert wait_port(port, 30, router)
+        common = ["--run-id", "via-router", "--duration", "4", "--out", str(tmp_path), "--no-multicast-scouting",
+                  "--no-rerun", "--mode", "client", "--connect", endpoint]  # fmt: skip
+        for name in ("channel", "slave", "master"):
+            procs.append(subprocess.Popen([sys.executable, "-m", name, *common], cwd=ROOT,
+                                          stderr=(tmp_path / f"{name}.log").open("w")))  # fmt: skip
+        for p in procs:
+            assert p.wait(timeout=90) == 0
+    finally:
+        for p in (*procs, router):
+            if p.poll() is None:
+                p.terminate()
+                p.wait(timeout=10)
+    assert router.returncode == 0
+    slave = json.loads((tmp_path / "slave.json").read_text())
+    assert slave["packets"]["accepted"] > 200
+    assert 0.09 < slave["one_way_delay_s"]["mean"] < 0.11
