@@ -117,9 +117,13 @@ def _convert(tp: Any, value: Any, key: str, default: Any) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{key}: expected a number, got {value!r}")
-        if not math.isfinite(value):
+        try:
+            v = float(value)
+        except OverflowError:
+            raise ConfigError(f"{key}: number too large, got {value!r}") from None
+        if not math.isfinite(v):
             raise ConfigError(f"{key}: must be finite, got {value!r}")
-        return float(value)
+        return v
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(f"{key}: expected a string, got {value!r}")

@@ -103,6 +103,7 @@ class ImpedanceController:
         self._ideal: IdealResponse | None = None  # PID reference, started at the first tick
         self._integral = [0.0, 0.0]
         self.last_terms: ArmTerms | None = None  # nominal-model terms of the last tick
+        self._last_f: Vec2 = (0.0, 0.0)
 
     def update(self, q: Vec2, dq: Vec2, xd: Vec2, dxd: Vec2, ddxd: Vec2, f_ext: Vec2, z: Vec4) -> ControlOutput:
         """One control tick.
@@ -141,9 +142,18 @@ class ImpedanceController:
             t0 -= d_hat[0]
             t1 -= d_hat[1]
         tau = (t0, t1)
+        self._last_f = f_ext
         if self.dob is not None:
             self.dob.applied(tau, j, f_ext)
         return ControlOutput(tau, d_hat, f_comp, w_norm)
+
+    def hold(self, periods: int) -> None:
+        """``periods`` control periods passed with the last torque held and no update."""
+        if self.dob is not None:
+            self.dob.hold(periods)
+        if self._ideal is not None:
+            for _ in range(periods):
+                self._ideal.step(self._last_f)
 
     def _pid(self, e: Vec2, de: Vec2, f_ext: Vec2) -> Vec2:
         """PID force on the impedance error e - e_ideal [N]."""

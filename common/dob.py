@@ -74,6 +74,7 @@ class DisturbanceObserver:
         self._s_prev: Vec2 = (0.0, 0.0)
         self._u_applied: Vec2 = (0.0, 0.0)
         self.d_hat: Vec2 = (0.0, 0.0)
+        self._periods = 1  # control periods since the last estimate
 
     def estimate(self, k: ArmTerms, dq: Vec2) -> Vec2:
         """Update and return d_hat, (2,) [N m], from the nominal-model terms ``k``
@@ -83,11 +84,18 @@ class DisturbanceObserver:
         s = (ct[0] - g[0], ct[1] - g[1])
         if self._p_prev is not None:
             pp, sp, u = self._p_prev, self._s_prev, self._u_applied
-            w0 = (p[0] - pp[0]) / self.dt - u[0] - 0.5 * (s[0] + sp[0])
-            w1 = (p[1] - pp[1]) / self.dt - u[1] - 0.5 * (s[1] + sp[1])
-            self.d_hat = (self._q[0](w0), self._q[1](w1))
+            span = self._periods * self.dt
+            w0 = (p[0] - pp[0]) / span - u[0] - 0.5 * (s[0] + sp[0])
+            w1 = (p[1] - pp[1]) / span - u[1] - 0.5 * (s[1] + sp[1])
+            for _ in range(self._periods):  # the filters advance one sample per period
+                self.d_hat = (self._q[0](w0), self._q[1](w1))
         self._p_prev, self._s_prev = p, s
+        self._periods = 1
         return self.d_hat
+
+    def hold(self, periods: int) -> None:
+        """``periods`` periods passed without an estimate (the torque was held)."""
+        self._periods += periods
 
     def applied(self, tau: Vec2, jac: tuple[float, float, float, float], f_ext: Vec2) -> None:
         """Record the generalized force held over the coming period: tau + J^T f_ext."""

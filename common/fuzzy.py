@@ -64,6 +64,11 @@ class AdaptiveParams:
             raise ValueError(f"max_rules: must be >= 1, got {self.max_rules!r}")
         if self.grid_points < 1:
             raise ValueError(f"grid_points: must be >= 1, got {self.grid_points!r}")
+        if self.centres == "grid" and self.grid_points**4 > self.max_rules:
+            raise ValueError(
+                f"grid_points: a grid of {self.grid_points}^4 = {self.grid_points**4} rules exceeds "
+                f"max_rules = {self.max_rules}; raise max_rules or lower grid_points"
+            )
 
 
 def lyapunov_gain(imp: ImpedanceParams, q_scale: float) -> tuple[Vec4, Vec4]:

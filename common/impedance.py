@@ -76,14 +76,20 @@ class IdealResponse:
             self.de[i] = ad[2] * e + ad[3] * de + bd[1] * f[i]
 
 
-def ideal_error_trajectory(params: ImpedanceParams, dt: float, e0: Vec2, de0: Vec2, f: np.ndarray) -> np.ndarray:
+def ideal_error_trajectory(
+    params: ImpedanceParams, dt: float, e0: Vec2, de0: Vec2, f: np.ndarray, periods: np.ndarray | None = None
+) -> np.ndarray:
     """Ideal error e_k, shape (N, 2) [m], for held forces ``f`` (N, 2) [N].
 
-    Row k is the ideal error at sample k, before force row k acts.
+    Row k is the ideal error at sample k, before force row k acts; force row k
+    is held for ``periods[k]`` periods (default 1: consecutive ticks; a live
+    run that skipped ticks has gaps).
     """
     resp = IdealResponse(params, dt, e0, de0)
     out = np.empty((len(f), 2))
     for k in range(len(f)):
         out[k, 0], out[k, 1] = resp.e
-        resp.step((float(f[k, 0]), float(f[k, 1])))
+        fk = (float(f[k, 0]), float(f[k, 1]))
+        for _ in range(1 if periods is None else int(periods[k])):
+            resp.step(fk)
     return out

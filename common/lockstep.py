@@ -8,7 +8,6 @@ same config, controller and seed give bit-identical arrays.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -105,7 +104,7 @@ def simulate(cfg: Config, controller: str, seed: int, run_id: str = "offline") -
         xds.append((*xd, *tm.dxd))
         master.advance()
         slave.advance()
-        reason = _divergence(master, slave, tm.msg.x, ts.msg.x, xd, vmax, emax)
+        reason = master.divergence(tm.msg.x, xd, vmax, emax) or slave.divergence(ts.msg.x, xd, vmax, emax)
         if reason is not None:
             break
     steps = len(log_m)
@@ -125,21 +124,6 @@ def simulate(cfg: Config, controller: str, seed: int, run_id: str = "offline") -
         diverged_reason=reason,
         steps=steps,
     )
-
-
-def _divergence(master: Side, slave: Side, xm: tuple, xs: tuple, xd: tuple, vmax: float, emax: float) -> str | None:
-    """Why the run must stop, or None. Comparisons are False for NaN, hence the negations."""
-    for side, x in ((master, xm), (slave, xs)):
-        y = side.y
-        if not (abs(y[2]) <= vmax and abs(y[3]) <= vmax):
-            if not side.finite():
-                return f"{side.role} state is not finite"
-            return f"{side.role} joint speed above {vmax} rad/s"
-        if not math.isfinite(y[0] + y[1]):
-            return f"{side.role} state is not finite"
-        if not (x[0] - xd[0]) ** 2 + (x[1] - xd[1]) ** 2 <= emax * emax:
-            return f"{side.role} task error above {emax} m"
-    return None
 
 
 def _link_stats(link: SimLink) -> dict[str, object]:

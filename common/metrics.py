@@ -36,13 +36,18 @@ def _rms_norm(v: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(v * v, axis=1))))
 
 
-def impedance_error(cfg: Config, side: dict[str, np.ndarray], xd: np.ndarray, dxd: np.ndarray) -> np.ndarray:
-    """x - x_ideal, (N, 2) [m], for one side's log."""
+def impedance_error(
+    cfg: Config, side: dict[str, np.ndarray], xd: np.ndarray, dxd: np.ndarray, t: np.ndarray | None = None
+) -> np.ndarray:
+    """x - x_ideal, (N, 2) [m], for one side's log; ``t`` (N,) [s] when ticks may have gaps."""
     e = side["x"] - xd
     if len(e) == 0:
         return e
     de0 = side["dx"][0] - dxd[0]
-    e_ideal = ideal_error_trajectory(cfg.impedance, cfg.sim.dt, tuple(e[0]), tuple(de0), side["f_ext"])
+    periods = None
+    if t is not None and len(t) > 1:
+        periods = np.append(np.maximum(1, np.round(np.diff(t) / cfg.sim.dt)), 1).astype(int)
+    e_ideal = ideal_error_trajectory(cfg.impedance, cfg.sim.dt, tuple(e[0]), tuple(de0), side["f_ext"], periods)
     return e - e_ideal
 
 
@@ -72,8 +77,8 @@ def compute(cfg: Config, r: SimResult) -> dict[str, Any]:
     m, s = r.master, r.slave
     has_dob = r.controller in ("anfis-dob", "dob")
     out: dict[str, Any] = {
-        "slave_impedance_rmse_m": _rms_norm(impedance_error(cfg, s, r.xd, r.dxd)),
-        "master_impedance_rmse_m": _rms_norm(impedance_error(cfg, m, r.xd, r.dxd)),
+        "slave_impedance_rmse_m": _rms_norm(impedance_error(cfg, s, r.xd, r.dxd, r.t)),
+        "master_impedance_rmse_m": _rms_norm(impedance_error(cfg, m, r.xd, r.dxd, r.t)),
         "master_slave_rmse_m": _rms_norm(m["x"] - s["x"]),
         "slave_path_rmse_m": _rms_norm(s["x"] - r.xd),
         "force_rmse_n": _rms_norm(m["f_coupling"] - s["f_ext"]),

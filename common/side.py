@@ -90,7 +90,6 @@ class Side:
         self.plant = Plant(params.arm, params.disturbance, params.water, substeps)
         self.controller = ImpedanceController(controller, params.nominal, ctrl, dt)
         self.y = (params.q0[0], params.q0[1], params.dq0[0], params.dq0[1])
-        self.seq = 0
         self._t = 0.0
         self._u: Vec2 = (0.0, 0.0)
 
@@ -129,8 +128,9 @@ class Side:
             m[2] * ddq[0] + m[3] * ddq[1] + cdq[1] + g[1] - tau[1] - jtf[1],
         )
         f_est = _solve_transposed(j, out.d_hat)
-        msg = StateMsg(self.kind, self.seq, t, q, dq, x, dx, ddx, f_meas, f_est, self.run_tag)
-        self.seq += 1
+        # The sequence number is the tick index: monotonic across a restart of
+        # the process within one run, so receivers never lock out a newcomer.
+        msg = StateMsg(self.kind, round(t / self.dt), t, q, dq, x, dx, ddx, f_meas, f_est, self.run_tag)
         age = t - remote.t if remote is not None else math.nan
         d_ext = self.plant.disturbance(t)
         log = (
@@ -149,8 +149,31 @@ class Side:
         self.y = self.plant.step(self._t, self.y, self._u, self.dt)
         self._t += self.dt
 
+    def hold(self) -> None:
+        """A missed period (real-time overrun): the plant moves on under the held
+        torque and the controller is told, so its filters span the right time."""
+        self.advance()
+        self.controller.hold(1)
+
     def finite(self) -> bool:
         return all(math.isfinite(v) for v in self.y)
+
+    def divergence(self, x: Vec2, xd: Vec2, max_joint_speed: float, max_task_error: float) -> str | None:
+        """Why this side must stop, or None; ``x``, ``xd`` at the last tick [m].
+
+        The same test offline and live. Comparisons are False for NaN, hence
+        the negated forms.
+        """
+        y = self.y
+        if not (abs(y[2]) <= max_joint_speed and abs(y[3]) <= max_joint_speed):
+            if not self.finite():
+                return f"{self.role} state is not finite"
+            return f"{self.role} joint speed above {max_joint_speed} rad/s"
+        if not math.isfinite(y[0] + y[1]):
+            return f"{self.role} state is not finite"
+        if not (x[0] - xd[0]) ** 2 + (x[1] - xd[1]) ** 2 <= max_task_error * max_task_error:
+            return f"{self.role} task error above {max_task_error} m"
+        return None
 
 
 def _solve_transposed(j: tuple[float, float, float, float], v: Vec2) -> Vec2:

@@ -14,6 +14,7 @@ f_h(t) agree on both sides and one-way delays are measured on one clock.
 from __future__ import annotations
 
 import os
+import threading
 import time
 from dataclasses import dataclass
 
@@ -51,8 +52,9 @@ class Ticker:
     the current period.
     """
 
-    def __init__(self, clock: RunClock, dt: float, spin_s: float = 150e-6) -> None:
+    def __init__(self, clock: RunClock, dt: float, spin_s: float = 150e-6, stop: threading.Event | None = None) -> None:
         self.clock = clock
+        self.stop = stop or threading.Event()
         self.dt = dt
         self.spin_s = spin_s
         self.stats = TickStats(lateness_us=[], work_us=[])
@@ -68,8 +70,10 @@ class Ticker:
         target = k * self.dt
         now = self.clock.now
         d = target - now()
-        if d > self.spin_s:
-            time.sleep(d - self.spin_s)
+        # Event.wait, not time.sleep: a stop request must not wait out a long sleep
+        # (the first deadline may be seconds away).
+        if d > self.spin_s and self.stop.wait(d - self.spin_s):
+            return 0.0, 0
         while now() < target:
             pass
         self._woke = woke = now()

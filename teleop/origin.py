@@ -20,6 +20,10 @@ import zenoh
 from teleop import topics
 
 
+class StoppedError(Exception):
+    """The process was asked to stop while it waited for the origin."""
+
+
 def serve(session: zenoh.Session, run: str, t0: Callable[[], float | None]) -> zenoh.Queryable:
     """Declare the origin queryable; ``t0()`` gives the origin or None while unset."""
 
@@ -33,7 +37,8 @@ def fetch(session: zenoh.Session, run: str, stop: threading.Event, timeout_s: fl
           samples: int = 5) -> tuple[float, float, float]:  # fmt: skip
     """Block until the channel has an origin; return (t0 [unix s], offset [s], rtt [s]).
 
-    Raises TimeoutError when no channel answers with an origin in ``timeout_s``.
+    Raises TimeoutError when no channel answers with an origin in ``timeout_s``,
+    StoppedError when ``stop`` is set first.
     """
     deadline = time.monotonic() + timeout_s
     best: tuple[float, float, float] | None = None
@@ -59,7 +64,9 @@ def fetch(session: zenoh.Session, run: str, stop: threading.Event, timeout_s: fl
             got += 1
             break
         if got == 0:
-            time.sleep(0.05)
+            stop.wait(0.05)
+    if best is None and stop.is_set():
+        raise StoppedError()
     if best is None:
         raise TimeoutError(f"no channel served an origin on {topics.origin(run)} within {timeout_s:.0f} s")
     return best

@@ -35,6 +35,7 @@ from teleop import topics
 from teleop.stats import write_json
 
 NAMES = ("channel", "slave", "master")
+SHUTDOWN_GRACE_S = 30.0
 PREFIX = {"channel": "channel", "slave": "slave  ", "master": "master "}
 
 
@@ -200,9 +201,11 @@ def _stop_all(children: list[Child], grace: float = 10.0) -> None:
             c.proc.wait()
 
 
-def _wait_connected(endpoint: str, run_id: str, zenoh_config: Path | None, timeout: float,
-                    children: list[Child]) -> tuple[float | None, str | None]:  # fmt: skip
-    """Watch liveliness and the origin from a client session: (t0, error)."""
+def _wait_connected(
+    endpoint: str, run_id: str, zenoh_config: Path | None, timeout: float, children: list[Child],
+    interrupted: threading.Event,
+) -> tuple[float | None, str | None]:  # fmt: skip
+    """Watch liveliness and the origin from a client session: (t0, error); (None, None) if interrupted."""
     import zenoh
 
     from teleop import origin as origin_mod
@@ -217,21 +220,54 @@ def _wait_connected(endpoint: str, run_id: str, zenoh_config: Path | None, timeo
             topics.alive(run_id), lambda smp: seen.add(str(smp.key_expr).rsplit("/", 1)[-1]), history=True
         )
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            for c in children:
-                if c.proc.poll() is not None:
-                    return None, f"{c.name} exited while connecting ({c.describe_exit()}); see {c.log_path}"
-            if seen >= set(NAMES):
-                try:
-                    t0, _, _ = origin_mod.fetch(s, run_id, threading.Event(), timeout_s=5.0, samples=1)
-                    sub.undeclare()
-                    return t0, None
-                except TimeoutError:
-                    pass
-            time.sleep(0.05)
-        sub.undeclare()
+        try:
+            while time.monotonic() < deadline:
+                if interrupted.is_set():
+                    return None, None
+                for c in children:
+                    if c.proc.poll() is not None:
+                        return None, f"{c.name} exited while connecting ({c.describe_exit()}); see {c.log_path}"
+                if seen >= set(NAMES):
+                    try:
+                        t0, _, _ = origin_mod.fetch(s, run_id, interrupted, timeout_s=5.0, samples=1)
+                        return t0, None
+                    except TimeoutError:
+                        pass
+                    except origin_mod.StoppedError:
+                        return None, None
+                interrupted.wait(0.05)
+        finally:
+            sub.undeclare()
     missing = sorted(set(NAMES) - seen)
     return None, f"not connected after {timeout:.0f} s: no liveliness from {', '.join(missing)}"
+
+
+def _start_hub(mode: str, args: argparse.Namespace, out: Path) -> tuple[subprocess.Popen | None, str | None]:
+    """Start the Rerun hub for serve/spawn and wait for it: (process, gRPC URL); raises RuntimeError."""
+    if mode == "spawn" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise RuntimeError("--rerun spawn needs a display (DISPLAY is not set); use --rerun serve")
+    gport = args.grpc_port or free_port()
+    if mode == "serve" and not port_free(args.web_port):
+        web = free_port()
+        print(f"teleop run: web port {args.web_port} is busy; using {web}", file=sys.stderr)
+        args.web_port = web
+    cmd = [rerun_binary(), "--port", str(gport), "--bind", "127.0.0.1", "--expect-data-soon"]
+    if mode == "serve":
+        cmd += ["--serve-web", "--web-viewer-port", str(args.web_port), "--server-memory-limit", "2GiB"]
+    hub = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=(out / "rerun.log").open("wb"),
+                           stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+    ok = wait_port(gport, 20.0, hub) and (mode != "serve" or wait_port(args.web_port, 20.0, hub))
+    if not ok or hub.poll() is not None:
+        _kill_group(hub)
+        raise RuntimeError(f"the Rerun hub did not come up; see {out / 'rerun.log'}")
+    url = f"rerun+http://127.0.0.1:{gport}/proxy"
+    if mode == "serve":
+        q = urllib.parse.quote(url, safe="")
+        print(f"teleop run: live viewer at http://127.0.0.1:{args.web_port}/?url={q}", flush=True)
+    return hub, url
+
+
+STALE = ("master", "slave", "channel")
 
 
 def main(cfg: Config, args: argparse.Namespace) -> int:
@@ -244,43 +280,47 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
     if args.duration <= 0:
         print("teleop run: --duration must be > 0", file=sys.stderr)
         return 2
-    if args.rt_priority is None and not args.no_rt and rt_permitted():
-        args.rt_priority = 10
-    elif args.no_rt:
+    if args.no_rt:
         args.rt_priority = None
+    elif args.rt_priority is None and rt_permitted():
+        args.rt_priority = 10
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    for stale in ("master.json", "slave.json", "channel.json", "run.json", "pids.json"):
-        (out / stale).unlink(missing_ok=True)
+    # Leftovers of an earlier run in the same folder must never be mistaken for this run's.
+    for name in STALE:
+        for suffix in (".json", "_trace.npz", ".rrd", ".log"):
+            (out / f"{name}{suffix}").unlink(missing_ok=True)
+    for f in ("run.json", "pids.json", "recording.rrd"):
+        (out / f).unlink(missing_ok=True)
     hub: subprocess.Popen | None = None
-    grpc_url: str | None = None
-    if mode in ("serve", "spawn"):
-        if mode == "spawn" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-            print("teleop run: --rerun spawn needs a display (DISPLAY is not set); use --rerun serve", file=sys.stderr)
-            return 2
-        gport = args.grpc_port or free_port()
-        if mode == "serve" and not port_free(args.web_port):
-            web = free_port()
-            print(f"teleop run: web port {args.web_port} is busy; using {web}", file=sys.stderr)
-            args.web_port = web
-        cmd = [rerun_binary(), "--port", str(gport), "--bind", "127.0.0.1", "--expect-data-soon"]
-        if mode == "serve":
-            cmd += ["--serve-web", "--web-viewer-port", str(args.web_port), "--server-memory-limit", "2GiB"]
-        hub = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=(out / "rerun.log").open("wb"),
-                               stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
-        if not wait_port(gport, 20.0, hub):
-            print(
-                f"teleop run: the Rerun hub did not come up on port {gport}; see {out / 'rerun.log'}", file=sys.stderr
-            )
-            hub.kill()
-            return 1
-        grpc_url = f"rerun+http://127.0.0.1:{gport}/proxy"
-        if mode == "serve":
-            q = urllib.parse.quote(grpc_url, safe="")
-            print(f"teleop run: live viewer at http://127.0.0.1:{args.web_port}/?url={q}", flush=True)
-    elif mode == "connect":
-        grpc_url = arg
+    keep_viewer = False
+    try:
+        grpc_url: str | None = arg if mode == "connect" else None
+        if mode in ("serve", "spawn"):
+            try:
+                hub, grpc_url = _start_hub(mode, args, out)
+            except RuntimeError as err:
+                print(f"teleop run: {err}", file=sys.stderr)
+                return 1
+        code, failure, interrupted = _run_children(cfg, args, out, run_id, mode, grpc_url)
+        merged = _merge_recordings(out, mode, arg) if mode != "off" else None
+        _print_summary(json.loads((out / "run.json").read_text()), out, merged)
+        if failure:
+            print(f"teleop run: FAILED: {failure}", file=sys.stderr)
+        if mode == "serve" and sys.stdin.isatty() and not interrupted and failure is None:
+            print("teleop run: the viewer stays up; Ctrl-C to close it", flush=True)
+            with contextlib.suppress(KeyboardInterrupt):
+                hub.wait()
+        keep_viewer = mode == "spawn"  # a native viewer window is the user's to close
+        return code
+    finally:
+        if hub is not None and not keep_viewer:
+            _kill_group(hub)
 
+
+def _run_children(cfg: Config, args: argparse.Namespace, out: Path, run_id: str, mode: str,
+                  grpc_url: str | None) -> tuple[int, str | None, bool]:  # fmt: skip
+    """Start, supervise and stop the three children; write run.json: (exit code, failure, interrupted)."""
     zport = args.zenoh_port or free_port()
     endpoint = f"tcp/127.0.0.1:{zport}"
     common = ["--run-id", run_id, "--duration", str(args.duration), "--out", str(out), "--no-multicast-scouting"]
@@ -295,7 +335,6 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
     py = [sys.executable, "-m"]
     children: list[Child] = []
     t_start = time.monotonic()
-    code = 1
     failure: str | None = None
     interrupted = threading.Event()
 
@@ -322,14 +361,13 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
                     extra += ["--cpu", str(1 - i)]
                 children.append(Child(name, [*py, name, *side, *extra, *common], out))
             write_json(out / "pids.json", {c.name: c.proc.pid for c in children} | {"supervisor": os.getpid()})
-            t0, failure = _wait_connected(endpoint, run_id, args.zenoh_config, args.connect_timeout, children)
-            if failure is None:
+            t0, failure = _wait_connected(endpoint, run_id, args.zenoh_config, args.connect_timeout, children,
+                                          interrupted)  # fmt: skip
+            if t0 is not None:
                 rt = f"SCHED_FIFO {args.rt_priority}" if args.rt_priority is not None else "no real-time priority"
                 print(f"teleop run: {run_id}: channel, slave and master connected ({rt}); origin in "
                       f"{t0 - time.time():.2f} s; running {args.duration:g} s (Ctrl-C stops)", flush=True)  # fmt: skip
                 failure = _supervise(children, t0, args.duration, interrupted)
-        if failure is None:
-            code = 0
     finally:
         _stop_all(children)
         for s, h in old.items():
@@ -338,30 +376,21 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
         bad = [c for c in children if c.proc.returncode != 0]
         if bad:
             failure = "; ".join(f"{c.name} {c.describe_exit()}" for c in bad)
-            code = 1
     doc = _compose(cfg, args, out, run_id, failure, time.monotonic() - t_start)
     write_json(out / "run.json", doc)
-    merged = _merge_recordings(out, mode, arg) if mode != "off" else None
-    _print_summary(doc, out, merged)
-    if failure:
-        print(f"teleop run: FAILED: {failure}", file=sys.stderr)
-    if hub is not None:
-        if mode == "serve" and sys.stdin.isatty() and not interrupted.is_set() and failure is None:
-            print("teleop run: the viewer stays up; Ctrl-C to close it", flush=True)
-            with contextlib.suppress(KeyboardInterrupt):
-                hub.wait()
-        if mode == "serve":
-            _kill_group(hub)
-    return code
+    return (0 if failure is None else 1), failure, interrupted.is_set()
 
 
 def _supervise(children: list[Child], t0: float, duration: float, interrupted: threading.Event) -> str | None:
-    """Wait for the run to end; a child that exits early is a failure named in the result."""
+    """Wait for the run to end; a child that exits early, or hangs at the end, is a failure."""
     end = t0 + duration
     while True:
         if interrupted.is_set():
             return None
         now = time.time()
+        if now > end + SHUTDOWN_GRACE_S:
+            hung = [c.name for c in children if c.proc.poll() is None]
+            return f"{', '.join(hung)} did not stop within {SHUTDOWN_GRACE_S:.0f} s of the end of the run"
         for c in children:
             rc = c.proc.poll()
             if rc is None:
@@ -422,27 +451,33 @@ def _merge_recordings(out: Path, mode: str, arg: str | None) -> Path | None:
     return target
 
 
+def _f(v: float | None, scale: float = 1.0, fmt: str = "{:.0f}") -> str:
+    return "n/a" if v is None else fmt.format(v * scale)
+
+
 def _print_summary(doc: dict[str, Any], out: Path, merged: Path | None) -> None:
+    """A few lines for the terminal; everything is in run.json. Missing figures print as n/a."""
     p = doc["processes"]
     for name in ("master", "slave"):
         s = p.get(name, {})
         if "lateness_us" in s:
-            lat = s["lateness_us"]
-            pk = s["packets"]
+            lat, pk = s["lateness_us"], s["packets"]
             print(f"{name:<7} ticks {s['ticks']:>6}  overruns {s['overruns']:>4}  skipped {s['skipped']:>4}  "
-                  f"lateness p50 {lat['p50']:.0f} p99 {lat['p99']:.0f} max {lat['max']:.0f} us  "
+                  f"lateness p50 {_f(lat['p50'])} p99 {_f(lat['p99'])} max {_f(lat['max'])} us  "
                   f"packets {pk['received']} in, {pk['accepted']} accepted, rejected {pk['rejected']}")  # fmt: skip
     c = p.get("channel", {})
     if "release_error_us" in c:
         e = c["release_error_us"]
-        print(f"channel release error p50 {e['p50']:.0f} p99 {e['p99']:.0f} max {e['max']:.0f} us; "
-              + "; ".join(f"{d}: {v['in']} in, {v['delivered']} out, dropped {v['dropped']}, "
-                          f"delay mean {1e3 * (v['delay_s']['mean'] or 0):.1f} ms"
-                          for d, v in c.get("directions", {}).items()))  # fmt: skip
+        dirs = "; ".join(
+            f"{d}: {v['in']} in, {v['delivered']} out, dropped {v['dropped']}, "
+            f"delay mean {_f(v['delay_s']['mean'], 1e3, '{:.1f}')} ms"
+            for d, v in c.get("directions", {}).items()
+        )
+        print(f"channel release error p50 {_f(e['p50'])} p99 {_f(e['p99'])} max {_f(e['max'])} us; {dirs}")
     m = doc.get("metrics", {})
     if "slave_impedance_rmse_m" in m:
-        x = m["transport_extra_latency_us"]
-        print(f"metrics: slave impedance {1e3 * m['slave_impedance_rmse_m']:.3f} mm, master impedance "
-              f"{1e3 * m['master_impedance_rmse_m']:.3f} mm, force {m['force_rmse_n']:.3f} N; transport adds "
-              f"p50 {x['m2s']['p50']:.0f} / p99 {x['m2s']['p99']:.0f} us (m2s)")  # fmt: skip
+        x = m["transport_extra_latency_us"]["m2s"]
+        print(f"metrics: slave impedance {_f(m['slave_impedance_rmse_m'], 1e3, '{:.3f}')} mm, master impedance "
+              f"{_f(m['master_impedance_rmse_m'], 1e3, '{:.3f}')} mm, force {_f(m['force_rmse_n'], 1, '{:.3f}')} N; "
+              f"transport adds p50 {_f(x['p50'])} / p99 {_f(x['p99'])} us (m2s)")  # fmt: skip
     print(f"wrote {out / 'run.json'}" + (f" and {merged}" if merged else ""))

@@ -152,7 +152,11 @@ class SideProcess:
             if args.t0 is not None:
                 t0, offset, rtt = args.t0, 0.0, 0.0
             else:
-                t0, offset, rtt = origin.fetch(session, self.run_id, self.stop)
+                try:
+                    t0, offset, rtt = origin.fetch(session, self.run_id, self.stop, args.connect_timeout)
+                except origin.StoppedError:
+                    self.note("stopped before the run began")
+                    return 0
             self.clock = RunClock(t0, offset)
             self.sync = {"t0_unix": t0, "clock_offset_s": offset, "clock_rtt_s": rtt}
             sub = session.declare_subscriber(topics.data(self.run_id, self._rx_dir(), "delayed"), self.on_packet)
@@ -175,20 +179,22 @@ class SideProcess:
 
     def _loop(self, pub: zenoh.Publisher, status: zenoh.Publisher) -> None:
         side, rx, log, dt = self.side, self.rx, self.log, self.cfg.sim.dt
-        ticker = Ticker(self.clock, dt, self.args.spin_us * 1e-6)
+        ticker = Ticker(self.clock, dt, self.args.spin_us * 1e-6, self.stop)
         self.ticker = ticker
         n_end = math.inf if self.args.duration is None else round(self.args.duration / dt)
         k = ticker.first_tick()
         if k > 0:
             self.note(f"joined late: first tick {k} (t = {k * dt:.3f} s); the arm starts from q0 there", "WARN")
         rows, ks, refs = self.rows, self.ks, self.refs
+        vmax, emax = self.cfg.sim.max_joint_speed, self.cfg.sim.max_task_error
         arm = self.cfg.master.arm if self.role == "master" else self.cfg.slave.arm
         while not self.stop.is_set() and k < n_end:
             late, missed = ticker.wait(k)
             if missed:
                 for _ in range(missed):
-                    side.advance()  # the plant moves on under the held torque; no catch-up control
+                    side.hold()  # the plant moves on under the held torque; no catch-up control
                 k += missed
+                late -= missed * dt  # lateness against the tick that is run now
                 if k >= n_end:
                     break
             t = k * dt
@@ -205,8 +211,9 @@ class SideProcess:
                 log.strip(f"/arms/{self.role}", t, [[0.0, 0.0], list(elbow_position(arm, q)), list(tick.msg.x)])
             if k % STATUS_EVERY == 0:
                 status.put(json.dumps(self._status(t)))
-            if not side.finite():
-                self.note("state is not finite: the controller diverged; stopping", "ERROR")
+            why = side.divergence(tick.msg.x, tick.xd, vmax, emax)
+            if why is not None:
+                self.note(f"diverged: {why}; stopping the loop (the arm is no longer driven)", "ERROR")
                 self.exit_code = 3
                 break
             ticker.done(k)
@@ -252,7 +259,8 @@ class SideProcess:
         ent(f"/delay/{role}_remote_age", "remote_age", ["age of newest remote packet"])
         if role == "master":
             layout.append(("/x/desired", col, 2, xy))
-        layout.append((f"/timing/{role}_lateness", col + 4, 1, ["tick lateness"]))
+        # row = LOG_COLUMNS (col values), then x_d (2), then the tick's lateness (1)
+        layout.append((f"/timing/{role}_lateness", col + 2, 1, ["tick lateness"]))
         log.table("side", layout)
         if role == "master":
             log.blueprint(side_blueprint())

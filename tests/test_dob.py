@@ -17,7 +17,7 @@ from common.scenario import DesiredPath, PathParams
 DT = 1e-3
 
 
-def _closed_loop(dist: DisturbanceParams, seconds: float, nominal: ArmParams | None = None):
+def _closed_loop(dist: DisturbanceParams, seconds: float, nominal: ArmParams | None = None, hold_every: int = 0):
     """Run the 'dob' controller on one arm tracking a circle; return t, d_hat, d."""
     cfg = Config()
     arm = ArmParams()
@@ -37,6 +37,10 @@ def _closed_loop(dist: DisturbanceParams, seconds: float, nominal: ArmParams | N
         est.append(out.d_hat)
         true.append(plant.disturbance(t))
         y = plant.step(t, y, u, DT)
+        if hold_every and k % hold_every == hold_every - 1:  # a real-time overrun: 3 periods, torque held
+            for i in range(3):
+                y = plant.step(t + (i + 1) * DT, y, u, DT)
+            ctrl.hold(3)
     return np.array(ts), np.array(est), np.array(true)
 
 
@@ -44,6 +48,12 @@ def test_constant_disturbance_is_recovered() -> None:
     t, est, true = _closed_loop(DisturbanceParams(constant=(1.0, -0.5)), 2.0)
     late = t > 0.2
     assert np.max(np.abs(est[late] - true[late])) < 1e-3
+
+
+def test_estimate_stays_right_across_missed_periods() -> None:
+    """Overruns hold the torque for several periods; the DOB must span them, not assume one dt."""
+    t, est, true = _closed_loop(DisturbanceParams(constant=(1.0, -0.5)), 2.0, hold_every=50)
+    assert np.max(np.abs(est[t > 0.2] - true[t > 0.2])) < 5e-3
 
 
 def test_slow_sinusoidal_disturbance_is_tracked() -> None:

@@ -94,6 +94,7 @@ def test_recording_holds_one_recording_with_all_three_processes(live_run) -> Non
     assert rows["/delay/channel_m2s"] > 9000
     assert rows["/timing/channel_release_error"] > 18000
     assert rows["/arms/slave"] > 250
+    assert rows["/timing/master_lateness"] == ticks["master"]
 
 
 def test_killing_a_child_fails_the_run_fast_and_names_it(tmp_path: Path) -> None:
@@ -121,6 +122,28 @@ def test_killing_a_child_fails_the_run_fast_and_names_it(tmp_path: Path) -> None
     assert doc["ok"] is False and "slave" in doc["failure"]
     for name in ("master", "channel"):  # the survivors were stopped cleanly and reported
         assert "error" not in doc["processes"][name]
+
+
+def test_sigterm_stops_the_run_cleanly_and_everything_is_written(tmp_path: Path) -> None:
+    proc = subprocess.Popen([*TELEOP, "run", "--duration", "120", "--rerun", f"save:{tmp_path / 'r.rrd'}",
+                             "--out", str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    try:
+        line = proc.stdout.readline()
+        assert "connected" in line, line + proc.stderr.read()[-2000:] if proc.poll() is not None else line
+        time.sleep(3.0)
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0
+    doc = json.loads((tmp_path / "run.json").read_text())
+    assert doc["ok"] is True
+    for name in ("master", "slave"):
+        assert doc["processes"][name]["exit_code"] == 0
+        assert 1500 < doc["processes"][name]["ticks"] < 20000
+    assert (tmp_path / "r.rrd").stat().st_size > 100_000
 
 
 def test_bad_config_stops_the_run_before_any_process_starts(tmp_path: Path) -> None:
