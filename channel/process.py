@@ -150,9 +150,9 @@ class ChannelProcess:
         for d in set_realtime(args.rt_priority, args.cpu):
             self.note(d)
         log = self.log
-        log.table("m2s", [("/delay/channel_m2s", 0, 1, ["applied m2s delay"])])
-        log.table("s2m", [("/delay/channel_s2m", 0, 1, ["applied s2m delay"])])
-        log.table("release", [("/timing/channel_release_error", 0, 1, ["release error"])])
+        log.table("m2s", [("/delay/channel_m2s", 0, 1, ["channel: applied m2s delay"])])
+        log.table("s2m", [("/delay/channel_s2m", 0, 1, ["channel: applied s2m delay"])])
+        log.table("release", [("/timing/channel_release_error", 0, 1, ["channel release error"])])
         with open_session(zenoh_config(args), self.stop, args.connect_timeout) as session:
             pubs = {d: publisher(session, topics.data(self.run_id, d, "delayed")) for d in DIRECTIONS}
             status = session.declare_publisher(topics.status(self.run_id, "channel"))

@@ -30,6 +30,16 @@ import rerun.blueprint as rrb
 APP_ID = "teleop"
 TIMELINE = "sim_time"
 
+# Rerun's 2-D views put +y down (image convention); the arms are drawn with +y up
+# by negating y in the *drawings only* (the time series keep the true values).
+VIEW_Y_RANGE = [-2.2, 0.2]
+
+
+def view_points(points: list) -> list:
+    """Task-space points [m] as drawn in a 2-D view (y flipped so that up is up)."""
+    return [[float(p[0]), -float(p[1])] for p in points]
+
+
 # A table is a list of (entity path, first column, width, series names).
 Table = list[tuple[str, int, int, list[str]]]
 
@@ -79,10 +89,10 @@ class LiveLog:
         if self.enabled:
             self._q.put((key, t, values))
 
-    def strip(self, entity: str, t: float, points: list) -> None:
+    def strip(self, entity: str, t: float, points: list, color: tuple[int, int, int] = (200, 200, 200)) -> None:
         """A 2-D line strip (an arm) at run time ``t``."""
         if self.enabled:
-            self._q.put(("__strip__", t, (entity, points)))
+            self._q.put(("__strip__", t, (entity, points, color)))
 
     def event(self, t: float, text: str, level: str = "INFO") -> None:
         if self.enabled:
@@ -142,8 +152,8 @@ class LiveLog:
             for key, t, v in others:
                 rec.set_time(TIMELINE, duration=t)
                 if key == "__strip__":
-                    entity, points = v
-                    rec.log(entity, rr.LineStrips2D([points], radii=0.02))
+                    entity, points, color = v
+                    rec.log(entity, rr.LineStrips2D([view_points(points)], radii=0.02, colors=[color]))
                 else:
                     text, level = v
                     rec.log(f"/{self.name}/events", rr.TextLog(text, level=level))
@@ -178,7 +188,7 @@ def side_blueprint() -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial2DView(origin="/arms", name="arms",
-                              visual_bounds=rrb.VisualBounds2D(x_range=[-1.0, 1.5], y_range=[-0.2, 2.2])),
+                              visual_bounds=rrb.VisualBounds2D(x_range=[-1.0, 1.5], y_range=VIEW_Y_RANGE)),
             rrb.Grid(
                 rrb.TimeSeriesView(origin="/x", name="task position [m]"),
                 rrb.TimeSeriesView(origin="/q", name="joint angle [rad]"),

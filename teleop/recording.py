@@ -21,6 +21,7 @@ from common.arm import elbow_position
 from common.config import Config
 from common.lockstep import SimResult
 from common.metrics import impedance_error
+from teleop.live_log import VIEW_Y_RANGE, view_points
 
 APP_ID = "teleop"
 ARM_HZ = 30.0
@@ -34,14 +35,16 @@ def _series(rec: rr.RecordingStream, path: str, t: np.ndarray, values: np.ndarra
 
 def _arms(rec: rr.RecordingStream, prefix: str, cfg: Config, r: SimResult) -> None:
     every = max(1, round(1.0 / (ARM_HZ * cfg.sim.dt)))
-    rec.log(f"{prefix}/arms/path", rr.LineStrips2D([r.xd], colors=[[220, 40, 40]], radii=0.004), static=True)
-    for side, p, color in (("master", cfg.master.arm, [40, 90, 220]), ("slave", cfg.slave.arm, [30, 30, 30])):
+    rec.log(f"{prefix}/arms/path", rr.LineStrips2D([view_points(r.xd)], colors=[[220, 40, 40]], radii=0.004),
+            static=True)  # fmt: skip
+    for side, p, color in (("master", cfg.master.arm, [40, 90, 220]), ("slave", cfg.slave.arm, [230, 230, 230])):
         q = getattr(r, side)["q"]
         x = getattr(r, side)["x"]
         for k in range(0, r.steps, every):
             rec.set_time("sim_time", duration=float(r.t[k]))
             e = elbow_position(p, (float(q[k, 0]), float(q[k, 1])))
-            rec.log(f"{prefix}/arms/{side}", rr.LineStrips2D([[[0.0, 0.0], e, x[k]]], colors=[color], radii=0.02))
+            strip = view_points([[0.0, 0.0], e, x[k]])
+            rec.log(f"{prefix}/arms/{side}", rr.LineStrips2D([strip], colors=[color], radii=0.02))
 
 
 def blueprint(controllers: list[str]) -> rrb.Blueprint:
@@ -53,7 +56,7 @@ def blueprint(controllers: list[str]) -> rrb.Blueprint:
             rrb.Horizontal(
                 rrb.Spatial2DView(
                     origin=f"{p}/arms", name=f"{c} arms",
-                    visual_bounds=rrb.VisualBounds2D(x_range=[-1.0, 1.5], y_range=[-0.2, 2.2]),
+                    visual_bounds=rrb.VisualBounds2D(x_range=[-1.0, 1.5], y_range=VIEW_Y_RANGE),
                 ),
                 rrb.Grid(
                     rrb.TimeSeriesView(origin=f"{p}/x", name="task position [m]"),

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import rerun as rr
 import zenoh
 
 from common.arm import elbow_position
@@ -33,7 +34,7 @@ from common.receiver import Receiver
 from common.side import LOG_COLUMNS, Role
 from teleop import origin, topics
 from teleop.clock import RunClock, Ticker, drop_realtime, set_realtime
-from teleop.live_log import LiveLog, side_blueprint
+from teleop.live_log import LiveLog, side_blueprint, view_points
 from teleop.stats import summary, write_json
 from teleop.zsession import add_zenoh_args, open_session, publisher, zenoh_config
 
@@ -188,6 +189,7 @@ class SideProcess:
         rows, ks, refs = self.rows, self.ks, self.refs
         vmax, emax = self.cfg.sim.max_joint_speed, self.cfg.sim.max_task_error
         arm = self.cfg.master.arm if self.role == "master" else self.cfg.slave.arm
+        color = (40, 90, 220) if self.role == "master" else (230, 230, 230)
         while not self.stop.is_set() and k < n_end:
             late, missed = ticker.wait(k)
             if missed:
@@ -208,7 +210,7 @@ class SideProcess:
             log.row("side", t, (*tick.log, *tick.xd, late * 1e6))
             if k % ARM_EVERY == 0:
                 q = tick.msg.q
-                log.strip(f"/arms/{self.role}", t, [[0.0, 0.0], list(elbow_position(arm, q)), list(tick.msg.x)])
+                log.strip(f"/arms/{self.role}", t, [[0.0, 0.0], list(elbow_position(arm, q)), list(tick.msg.x)], color)
             if k % STATUS_EVERY == 0:
                 status.put(json.dumps(self._status(t)))
             why = side.divergence(tick.msg.x, tick.xd, vmax, emax)
@@ -232,38 +234,37 @@ class SideProcess:
         }  # fmt: skip
 
     def _declare_logging(self) -> None:
-        log, role = self.log, self.role
-        layout = []
-        col = 0
-        offsets = {}
+        """Entity layout of this side's rows (README: live recording) and the static path."""
+        log, r = self.log, self.role
+        offsets, col = {}, 0
         for name, w in LOG_COLUMNS:
-            offsets[name] = (col, w)
+            offsets[name] = col
             col += w
-        xy = ["x", "y"]
-
-        def ent(path: str, name: str, names: list[str]) -> None:
-            first, w = offsets[name]
-            layout.append((path, first, w, names))
-
-        ent(f"/x/{role}", "x", xy)
-        ent(f"/q/{role}", "q", ["q1", "q2"])
-        ent(f"/dq/{role}", "dq", ["dq1", "dq2"])
-        ent(f"/tau/{role}", "tau", ["tau1", "tau2"])
-        if role == "master":
-            ent("/force/f_h", "f_meas", xy)
-            ent("/force/F_s_hat", "f_coupling", xy)
+        layout = [
+            (f"/x/{r}", offsets["x"], 2, [f"{r} x", f"{r} y"]),
+            (f"/q/{r}", offsets["q"], 2, [f"{r} q1", f"{r} q2"]),
+            (f"/dq/{r}", offsets["dq"], 2, [f"{r} dq1", f"{r} dq2"]),
+            (f"/tau/{r}", offsets["tau"], 2, [f"{r} tau1", f"{r} tau2"]),
+            (f"/dob/{r}", offsets["d_hat"], 4, [f"{r} d_hat1", f"{r} d_hat2", f"{r} true d1", f"{r} true d2"]),
+            (f"/anfis/{r}", offsets["w_norm"], 1, [f"{r} |W|"]),
+            (f"/delay/{r}_remote_age", offsets["remote_age"], 1, [f"{r}: age of newest remote packet"]),
+            # row = LOG_COLUMNS (col values), then x_d (2), then the tick's lateness (1)
+            (f"/timing/{r}_lateness", col + 2, 1, [f"{r} tick lateness"]),
+        ]
+        if r == "master":
+            layout += [
+                ("/force/f_h", offsets["f_meas"], 2, ["f_h x", "f_h y"]),
+                ("/force/F_s_hat", offsets["f_coupling"], 2, ["F_s_hat x", "F_s_hat y"]),
+                ("/x/desired", col, 2, ["desired x", "desired y"]),
+            ]
         else:
-            ent("/force/f_e", "f_coupling", xy)
-        layout.append((f"/dob/{role}", offsets["d_hat"][0], 4, ["d_hat1", "d_hat2", "d1", "d2"]))
-        ent(f"/anfis/{role}", "w_norm", ["|W|"])
-        ent(f"/delay/{role}_remote_age", "remote_age", ["age of newest remote packet"])
-        if role == "master":
-            layout.append(("/x/desired", col, 2, xy))
-        # row = LOG_COLUMNS (col values), then x_d (2), then the tick's lateness (1)
-        layout.append((f"/timing/{role}_lateness", col + 2, 1, ["tick lateness"]))
+            layout.append(("/force/f_e", offsets["f_coupling"], 2, ["f_e x", "f_e y"]))
         log.table("side", layout)
-        if role == "master":
+        if r == "master":
             log.blueprint(side_blueprint())
+            period = 2 * np.pi / max(self.cfg.path.omega, 1e-3)
+            path = [self.side.path(t)[0] for t in np.linspace(0.0, period, 400)]
+            log.static("/arms/path", rr.LineStrips2D([view_points(path)], colors=[[220, 40, 40]], radii=0.004))
 
     # -------------------------------------------------------------- results
 
