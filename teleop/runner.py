@@ -243,9 +243,12 @@ def _wait_connected(
 
 
 def _start_hub(mode: str, args: argparse.Namespace, out: Path) -> tuple[subprocess.Popen | None, str | None]:
-    """Start the Rerun hub for serve/spawn and wait for it: (process, gRPC URL); raises RuntimeError."""
+    """Start the Rerun hub for serve/spawn and wait for it: (process, gRPC URL).
+
+    Raises ValueError for a usage problem, RuntimeError when the hub fails.
+    """
     if mode == "spawn" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise RuntimeError("--rerun spawn needs a display (DISPLAY is not set); use --rerun serve")
+        raise ValueError("--rerun spawn needs a display (DISPLAY is not set); use --rerun serve")
     gport = args.grpc_port or free_port()
     if mode == "serve" and not port_free(args.web_port):
         web = free_port()
@@ -299,9 +302,9 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
         if mode in ("serve", "spawn"):
             try:
                 hub, grpc_url = _start_hub(mode, args, out)
-            except RuntimeError as err:
+            except (ValueError, RuntimeError) as err:
                 print(f"teleop run: {err}", file=sys.stderr)
-                return 1
+                return 2 if isinstance(err, ValueError) else 1
         code, failure, interrupted = _run_children(cfg, args, out, run_id, mode, grpc_url)
         merged = _merge_recordings(out, mode, arg) if mode != "off" else None
         _print_summary(json.loads((out / "run.json").read_text()), out, merged)
