@@ -1,2 +1,2 @@
-"""The channel process (delay emulator). Its real-time shell on Zenoh arrives with issue 3;
-its impairment model is ``common.channel.impair``."""
+"""The channel process (the delaying network): ``python -m channel``;
+its impairment model is ``common.linkmodel.LinkModel``."""

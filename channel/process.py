@@ -1,7 +1,7 @@
 """The channel process: the network between master and slave, on Zenoh.
 
 It subscribes to ``teleop/<run>/{m2s,s2m}/raw``, draws each packet's fate
-with the core's ``impair`` (default |N(0.1 s, 0.01 s)| per packet and per
+with the core's ``LinkModel`` (default |N(0.1 s, 0.01 s)| per packet and per
 direction, each direction with its own generator seeded from ``--seed``
 exactly as offline), and republishes survivors on ``.../delayed`` at their
 delivery time. It does not decode packets: like a real network it forwards
@@ -28,9 +28,10 @@ import numpy as np
 import zenoh
 
 from channel.scheduler import ReleaseLoop
-from common.channel import LinkParams, impair
-from common.config import ConfigError, load
-from common.lockstep import channel_rngs
+from common.channel import LinkParams
+from common.config import ConfigError, load, to_dict, update_link
+from common.linkmodel import LinkModel
+from common.lockstep import channel_rngs, delay_trace
 from common.metrics import delay_stats
 from teleop import origin, topics
 from teleop.clock import RunClock, drop_realtime, set_realtime
@@ -74,12 +75,26 @@ class Direction:
     def __init__(self, name: str, params: LinkParams, rng: np.random.Generator) -> None:
         self.name = name
         self.params = params
+        self.model = LinkModel(params, delay_trace(params))
         self.rng = rng
+        self.changes = 0
         self.received = 0
+        self.duplicated = 0
+        self.corrupted = 0
         self.dropped: Counter[str] = Counter()
         self.seq: list[int] = []
         self.arrival: list[float] = []
         self.delay: list[float] = []
+
+    def set_params(self, params: LinkParams) -> None:
+        """Swap the parameters between two packets (one attribute store; the loop
+        thread reads them once per packet). The model keeps its state (the
+        last delay, the Gilbert-Elliott state, the queue), as netem's change does."""
+        if params.delay.model == "trace":
+            self.model.trace = delay_trace(params)
+        self.model.params = params
+        self.params = params
+        self.changes += 1
 
 
 class ChannelProcess:
@@ -112,6 +127,26 @@ class ChannelProcess:
         print(f"[channel] {text}", file=sys.stderr, flush=True)
         self.log.event(t or 0.0, text, level)
 
+    def on_link_query(self, query: zenoh.Query) -> None:
+        """``teleop/<run>/channel/link``: no payload = get both directions' parameters;
+        a JSON payload {"m2s": {...}, "s2m": {...}} (TOML-shaped, partial) = change them.
+
+        Changes are validated whole before any is applied; the reply is the
+        new parameters, or {"error": "channel.m2s.loss: ..."}.
+        """
+        try:
+            changes = json.loads(query.payload.to_bytes()) if query.payload is not None else {}
+            if not isinstance(changes, dict) or not set(changes) <= set(DIRECTIONS):
+                raise ConfigError(f"expected a JSON object with keys among {list(DIRECTIONS)}")
+            new = {d: update_link(self.dirs[d].params, changes[d], f"channel.{d}") for d in changes}
+            for d, params in new.items():
+                self.dirs[d].set_params(params)
+                self.note(f"link {d} changed: {json.dumps(changes[d], sort_keys=True)}")
+            reply: dict[str, Any] = {d: to_dict(self.dirs[d].params) for d in DIRECTIONS}
+        except (ValueError, ConfigError) as err:  # JSON errors are ValueErrors too
+            reply = {"error": str(err)}
+        query.reply(query.key_expr, json.dumps(reply))
+
     def on_alive(self, sample: zenoh.Sample) -> None:
         who = str(sample.key_expr).rsplit("/", 1)[-1]
         if who not in ("master", "slave"):
@@ -128,22 +163,29 @@ class ChannelProcess:
             self.t0 = t0
             self.note(f"origin set: t0 = {t0:.6f} (in {self.args.start_delay:.3f} s)")
 
-    def fate(self, direction: str, arrival: float, data: bytes) -> float | None:
-        """Delivery time of one packet (the core's impair), with its bookkeeping."""
+    def fate(self, direction: str, arrival: float, data: bytes) -> list[tuple[float, bytes]]:
+        """Deliveries of one packet (the core's LinkModel), with their bookkeeping."""
         d = self.dirs[direction]
         d.received += 1
         if math.isnan(arrival):
             d.dropped["before_origin"] += 1
-            return None
-        due = impair(data, arrival, d.rng, d.params)
-        if due is None:
-            d.dropped["loss"] += 1
-            return None
-        d.seq.append(_SEQ.unpack_from(data, 8)[0] if len(data) >= 16 else -1)
-        d.arrival.append(arrival)
-        d.delay.append(due - arrival)
-        self.log.row(direction, arrival, (due - arrival,))
-        return due
+            return []
+        fate = d.model.fate(data, arrival, d.rng)
+        if fate.dropped is not None:
+            d.dropped[fate.dropped] += 1
+            return []
+        out = []
+        for dv in fate.deliveries:
+            out.append((dv.due, dv.data))
+            if dv.copy:
+                d.duplicated += 1
+                continue
+            d.corrupted += dv.corrupted
+            d.seq.append(_SEQ.unpack_from(data, 8)[0] if len(data) >= 16 else -1)
+            d.arrival.append(arrival)
+            d.delay.append(dv.delay)
+            self.log.row(direction, arrival, (dv.delay,))
+        return out
 
     def run(self) -> int:
         args = self.args
@@ -183,6 +225,7 @@ class ChannelProcess:
                 for d in DIRECTIONS
             ]  # fmt: skip
             origin_q = origin.serve(session, self.run_id, lambda: self.t0)
+            link_q = session.declare_queryable(topics.link(self.run_id), self.on_link_query)
             alive_sub = session.liveliness().declare_subscriber(topics.alive(self.run_id), self.on_alive, history=True)
             token = session.liveliness().declare_token(topics.alive(self.run_id, "channel"))
             try:
@@ -194,12 +237,14 @@ class ChannelProcess:
                 token.undeclare()
                 alive_sub.undeclare()
                 origin_q.undeclare()
+                link_q.undeclare()
         return 0
 
     def _status(self) -> dict[str, Any]:
         out: dict[str, Any] = {"name": "channel", "t0_unix": self.t0}
         for name, d in self.dirs.items():
-            out[name] = {"in": d.received, "dropped": dict(d.dropped)}
+            out[name] = {"in": d.received, "dropped": dict(d.dropped), "duplicated": d.duplicated,
+                         "corrupted": d.corrupted, "changes": d.changes}  # fmt: skip
         return out
 
     def results(self) -> dict[str, Any]:
@@ -211,6 +256,10 @@ class ChannelProcess:
                 "in": d.received,
                 "delivered": loop.released[name] if loop else 0,
                 "dropped": dict(sorted(d.dropped.items())),
+                "duplicated": d.duplicated,
+                "corrupted": d.corrupted,
+                "changes": d.changes,
+                "params": to_dict(d.params),
                 "delay_s": delay_stats(np.array(d.delay), d.params.delay),
                 "release_error_us": summary(np.array(rel[name]) * 1e6),
             }

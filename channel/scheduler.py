@@ -3,8 +3,8 @@
 Subscriber callbacks only stamp the arrival time and ``put`` the packet on a
 queue (~1 us): they never block on a decision, a lock held by the sender or
 the network. One thread (the process's main thread) owns everything else:
-it takes arrivals off the queue, asks ``fate`` for each packet's delivery
-time, keeps the in-flight packets in a heap, and publishes each at its due
+it takes arrivals off the queue, asks ``fate`` for each packet's deliveries
+(none, one, or two: a duplicate), keeps the in-flight packets in a heap, and publishes each at its due
 time. It blocks on the queue with a timeout equal to the time left until the
 earliest due packet (minus ``spin_s``, then busy-waits the rest), so a single
 thread both wakes for new packets and releases on time. One thread means no
@@ -27,7 +27,7 @@ class ReleaseLoop:
     def __init__(
         self,
         now: Callable[[], float],
-        fate: Callable[[str, float, bytes], float | None],
+        fate: Callable[[str, float, bytes], list[tuple[float, bytes]]],
         publish: Callable[[str, bytes], None],
         spin_s: float = 0.0,
         on_release: Callable[[str, float, float], None] | None = None,
@@ -77,9 +77,8 @@ class ReleaseLoop:
                 continue
             while item is not None:
                 arrival, d, data = item
-                due = self._fate(d, arrival, data)
-                if due is not None:
-                    heapq.heappush(heap, (due, self._n, d, data))
+                for due, out in self._fate(d, arrival, data):  # none (dropped), one, or a duplicate too
+                    heapq.heappush(heap, (due, self._n, d, out))
                     self._n += 1
                 try:
                     item = inq.get_nowait()

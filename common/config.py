@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from common.channel import LinkParams
+from common.channel import LinkParams, load_delay_trace
 from common.controller import ControllerParams, PidParams
 from common.dob import DobParams
 from common.fuzzy import AdaptiveParams
@@ -157,7 +157,30 @@ def _build(cls: type, data: dict[str, Any], prefix: str, default: Any) -> Any:
 
 def from_dict(data: dict[str, Any]) -> Config:
     """Build and validate a Config from nested dicts (missing keys take defaults)."""
-    return _build(Config, data, "", None)
+    cfg = _build(Config, data, "", None)
+    for name in ("m2s", "s2m"):
+        d = getattr(cfg.channel, name).delay
+        if d.model == "trace":
+            try:
+                load_delay_trace(d.trace_file)
+            except ValueError as err:
+                raise ConfigError(f"channel.{name}.delay.trace_file: {err}") from None
+    return cfg
+
+
+def update_link(current: LinkParams, changes: dict[str, Any], prefix: str) -> LinkParams:
+    """``current`` with ``changes`` (nested dicts, TOML-shaped) applied and validated.
+
+    Used to change a channel direction while it runs; errors name the key
+    under ``prefix`` (e.g. ``channel.m2s``) like a config file's would.
+    """
+    new = _build(LinkParams, changes, prefix, current)
+    if new.delay.model == "trace":
+        try:
+            load_delay_trace(new.delay.trace_file)
+        except ValueError as err:
+            raise ConfigError(f"{prefix}.delay.trace_file: {err}") from None
+    return new
 
 
 def from_toml(text: str, source: str = "<config>") -> Config:

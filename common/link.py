@@ -1,7 +1,7 @@
 """One channel direction on simulated time: the impairment model plus an in-flight queue.
 
-The offline simulator uses it as the channel; the channel process schedules
-the same ``impair`` decisions against the wall clock instead.
+The offline simulator uses it as the channel; the channel process applies the
+same ``LinkModel`` decisions against the wall clock instead.
 """
 
 from __future__ import annotations
@@ -11,34 +11,42 @@ from collections import Counter
 
 import numpy as np
 
-from common.channel import LinkParams, impair
+from common.channel import LinkParams
+from common.linkmodel import LinkModel
 
 
 class SimLink:
     """Packets in flight, released in delivery-time order (ties: send order)."""
 
-    def __init__(self, params: LinkParams, rng: np.random.Generator) -> None:
-        self.params = params
+    def __init__(self, params: LinkParams, rng: np.random.Generator, trace: np.ndarray | None = None) -> None:
+        self.model = LinkModel(params, trace)
         self.rng = rng
         self._heap: list[tuple[float, int, bytes]] = []
         self._n = 0
         self.sent = 0
         self.delivered = 0
+        self.duplicated = 0
+        self.corrupted = 0
         self.dropped: Counter[str] = Counter()
-        self.delays: list[float] = []  # applied delay of every packet not lost [s]
+        self.delays: list[float] = []  # applied delay of every original packet not dropped [s]
         self.send_times: list[float] = []  # when each of those was sent [s]
 
     def send(self, packet: bytes, now: float) -> None:
         """Hand a packet to the channel at ``now`` [s]."""
         self.sent += 1
-        at = impair(packet, now, self.rng, self.params)
-        if at is None:
-            self.dropped["loss"] += 1
+        fate = self.model.fate(packet, now, self.rng)
+        if fate.dropped is not None:
+            self.dropped[fate.dropped] += 1
             return
-        self.delays.append(at - now)
-        self.send_times.append(now)
-        heapq.heappush(self._heap, (at, self._n, packet))
-        self._n += 1
+        for d in fate.deliveries:
+            if d.copy:
+                self.duplicated += 1
+            else:
+                self.delays.append(d.delay)
+                self.send_times.append(now)
+                self.corrupted += d.corrupted
+            heapq.heappush(self._heap, (d.due, self._n, d.data))
+            self._n += 1
 
     def deliver(self, now: float) -> list[tuple[float, bytes]]:
         """Pop every packet due by ``now`` [s]: (delivery time, bytes), in order."""

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.arm import forward_kinematics
+from common.channel import LinkParams, load_delay_trace
 from common.codec import KIND_MASTER, KIND_SLAVE, encode, run_tag
 from common.config import Config
 from common.link import SimLink
@@ -79,7 +80,8 @@ def simulate(cfg: Config, controller: str, seed: int, run_id: str = "offline") -
     tag = run_tag(run_id)
     master, slave = make_sides(cfg, controller, tag)
     rng_m2s, rng_s2m = channel_rngs(seed)
-    m2s, s2m = SimLink(cfg.channel.m2s, rng_m2s), SimLink(cfg.channel.s2m, rng_s2m)
+    m2s = SimLink(cfg.channel.m2s, rng_m2s, delay_trace(cfg.channel.m2s))
+    s2m = SimLink(cfg.channel.s2m, rng_s2m, delay_trace(cfg.channel.s2m))
     rx_master, rx_slave = Receiver(KIND_SLAVE, tag), Receiver(KIND_MASTER, tag)
     dt = cfg.sim.dt
     n = round(cfg.sim.duration / dt)
@@ -126,10 +128,17 @@ def simulate(cfg: Config, controller: str, seed: int, run_id: str = "offline") -
     )
 
 
+def delay_trace(p: LinkParams) -> np.ndarray | None:
+    """The recorded delays of a ``trace`` model (read from its file), else None."""
+    return load_delay_trace(p.delay.trace_file) if p.delay.model == "trace" else None
+
+
 def _link_stats(link: SimLink) -> dict[str, object]:
     return {
         "sent": link.sent,
         "delivered": link.delivered,
+        "duplicated": link.duplicated,
+        "corrupted": link.corrupted,
         "in_flight_at_end": link.in_flight,
         "dropped": dict(sorted(link.dropped.items())),
     }

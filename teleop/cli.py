@@ -98,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     from teleop import router
 
     router.add_parser(sub)
+    from teleop import linkcmd
+
+    linkcmd.add_parser(sub)
     for name, what in (("master", "the master side"), ("slave", "the slave side"), ("channel", "the delaying channel")):
         sub.add_parser(
             name,
@@ -159,6 +162,10 @@ def main(argv: list[str] | None = None) -> int:
         from teleop import simcmd
 
         return simcmd.main(cfg, args.controller, args.duration, args.seed, args.out, args.rrd, not args.no_figures)
+    if args.command == "link":
+        from teleop import linkcmd
+
+        return linkcmd.main(args)
     if args.command == "router":
         from teleop import router
 

@@ -293,7 +293,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
     for name in STALE:
         for suffix in (".json", "_trace.npz", ".rrd", ".log"):
             (out / f"{name}{suffix}").unlink(missing_ok=True)
-    for f in ("run.json", "pids.json", "recording.rrd"):
+    for f in ("run.json", "session.json", "recording.rrd"):
         (out / f).unlink(missing_ok=True)
     hub: subprocess.Popen | None = None
     keep_viewer = False
@@ -363,13 +363,15 @@ def _run_children(cfg: Config, args: argparse.Namespace, out: Path, run_id: str,
                 if args.pin:
                     extra += ["--cpu", str(1 - i)]
                 children.append(Child(name, [*py, name, *side, *extra, *common], out))
-            write_json(out / "pids.json", {c.name: c.proc.pid for c in children} | {"supervisor": os.getpid()})
+            pids = {c.name: c.proc.pid for c in children} | {"supervisor": os.getpid()}
+            write_json(out / "session.json", {"run_id": run_id, "zenoh_endpoint": endpoint, "pids": pids})
             t0, failure = _wait_connected(endpoint, run_id, args.zenoh_config, args.connect_timeout, children,
                                           interrupted)  # fmt: skip
             if t0 is not None:
                 rt = f"SCHED_FIFO {args.rt_priority}" if args.rt_priority is not None else "no real-time priority"
-                print(f"teleop run: {run_id}: channel, slave and master connected ({rt}); origin in "
-                      f"{t0 - time.time():.2f} s; running {args.duration:g} s (Ctrl-C stops)", flush=True)  # fmt: skip
+                print(f"teleop run: {run_id}: channel, slave and master connected at {endpoint} ({rt}); "
+                      f"origin in {t0 - time.time():.2f} s; running {args.duration:g} s (Ctrl-C stops)",
+                      flush=True)  # fmt: skip
                 failure = _supervise(children, t0, args.duration, interrupted)
     finally:
         _stop_all(children)

@@ -39,3 +39,7 @@ def alive(run: str, name: str = "*") -> str:
 
 def origin(run: str) -> str:
     return f"teleop/{run}/origin"
+
+
+def link(run: str) -> str:
+    return f"teleop/{run}/channel/link"

@@ -102,13 +102,13 @@ def test_killing_a_child_fails_the_run_fast_and_names_it(tmp_path: Path) -> None
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
         deadline = time.monotonic() + 90
-        while not (tmp_path / "pids.json").exists() or not (tmp_path / "slave.log").exists():
+        while not (tmp_path / "session.json").exists() or not (tmp_path / "slave.log").exists():
             assert time.monotonic() < deadline and proc.poll() is None
             time.sleep(0.1)
         line = proc.stdout.readline()  # "... connected; ..." once all three are up
         assert "connected" in line, line
         time.sleep(1.0)
-        pids = json.loads((tmp_path / "pids.json").read_text())
+        pids = json.loads((tmp_path / "session.json").read_text())["pids"]
         t_kill = time.monotonic()
         os.kill(pids["slave"], signal.SIGKILL)
         _, err = proc.communicate(timeout=30)
@@ -144,6 +144,33 @@ def test_sigterm_stops_the_run_cleanly_and_everything_is_written(tmp_path: Path)
         assert doc["processes"][name]["exit_code"] == 0
         assert 1500 < doc["processes"][name]["ticks"] < 20000
     assert (tmp_path / "r.rrd").stat().st_size > 100_000
+
+
+def test_the_link_is_changed_while_running(tmp_path: Path) -> None:
+    proc = subprocess.Popen([*TELEOP, "run", "--duration", "8", "--rerun", "off", "--out", str(tmp_path)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        line = proc.stdout.readline()
+        assert "connected" in line, line
+        session = json.loads((tmp_path / "session.json").read_text())
+        time.sleep(2.0)
+        r = subprocess.run([*TELEOP, "link", "--run-id", session["run_id"], "--connect", session["zenoh_endpoint"],
+                            "--set", "m2s.loss=1.0", "s2m.delay.mean=0.2"], cwd=ROOT, capture_output=True,
+                           text=True, timeout=30)  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        assert json.loads(r.stdout)["m2s"]["loss"] == 1.0
+        link = [*TELEOP, "link", "--run-id", session["run_id"], "--connect", session["zenoh_endpoint"]]
+        bad = subprocess.run([*link, "--set", "m2s.limit=-3"], cwd=ROOT, capture_output=True, text=True, timeout=30)
+        assert bad.returncode == 1 and "channel.m2s.limit" in bad.stdout
+        proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0
+    ch = json.loads((tmp_path / "run.json").read_text())["processes"]["channel"]["directions"]
+    assert ch["m2s"]["changes"] == 1 and ch["m2s"]["params"]["loss"] == 1.0
+    assert ch["m2s"]["dropped"]["loss"] > 3000  # everything after the change
+    assert ch["s2m"]["delay_s"]["p99"] > 0.18  # the later delays come from the new mean
 
 
 def test_bad_config_stops_the_run_before_any_process_starts(tmp_path: Path) -> None:

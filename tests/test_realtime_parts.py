@@ -55,9 +55,9 @@ def test_release_loop_publishes_in_due_order_on_time() -> None:
     delays = {b"a": 0.05, b"b": 0.01, b"c": 0.03, b"d": None}  # d is lost
     out: list[tuple[bytes, float]] = []
 
-    def fate(direction: str, arrival: float, data: bytes) -> float | None:
+    def fate(direction: str, arrival: float, data: bytes) -> list[tuple[float, bytes]]:
         d = delays[data]
-        return None if d is None else arrival + d
+        return [] if d is None else [(arrival + d, data)]
 
     loop = ReleaseLoop(now, fate, lambda d, data: out.append((data, now())))
     th = threading.Thread(target=_run_loop, args=(loop, 0.3))
@@ -77,7 +77,7 @@ def test_release_loop_survives_a_failing_publisher() -> None:
     def boom(d: str, data: bytes) -> None:
         raise RuntimeError("session closed")
 
-    loop = ReleaseLoop(lambda: time.monotonic() - t0, lambda d, a, p: a + 0.001, boom)
+    loop = ReleaseLoop(lambda: time.monotonic() - t0, lambda d, a, p: [(a + 0.001, p)], boom)
     th = threading.Thread(target=_run_loop, args=(loop, 0.1))
     th.start()
     loop.offer("s2m", b"x")

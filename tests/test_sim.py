@@ -49,7 +49,7 @@ def test_every_packet_is_accounted_for() -> None:
     for link, rx in (("m2s", "slave"), ("s2m", "master")):
         ch, st = r.channel[link], r.receivers[rx]
         assert ch["sent"] == r.steps
-        assert ch["delivered"] + ch["in_flight_at_end"] + sum(ch["dropped"].values()) == ch["sent"]
+        assert ch["delivered"] + ch["in_flight_at_end"] + sum(ch["dropped"].values()) == ch["sent"] + ch["duplicated"]
         assert st["received"] == ch["delivered"]
         assert st["accepted"] + sum(st["rejected"].values()) == st["received"]
 
