@@ -59,8 +59,9 @@ def test_master_and_channel_on_one_host_slave_on_another(two_hosts, tmp_path: Pa
     common = ["--run-id", run, "--duration", "5", "--out", str(tmp_path), "--no-multicast-scouting", "--no-rerun"]
 
     def start(ns: str, name: str, *extra: str) -> subprocess.Popen:
-        return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", name, *extra, *common], cwd=ROOT,
-                                stdout=subprocess.DEVNULL, stderr=(tmp_path / f"{name}.log").open("w"))  # fmt: skip
+        with (tmp_path / f"{name}.log").open("w") as log:  # the child keeps its own copy of the descriptor
+            return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", name, *extra, *common],
+                                    cwd=ROOT, stdout=subprocess.DEVNULL, stderr=log)  # fmt: skip
 
     ch = start(ns_a, "channel", "--listen", endpoint, "--mode", "router")
     sl = start(ns_b, "slave", "--connect", endpoint, "--mode", "client")
@@ -94,8 +95,8 @@ def test_router_alternative_all_three_as_clients(tmp_path: Path) -> None:
         common = ["--run-id", "via-router", "--duration", "4", "--out", str(tmp_path), "--no-multicast-scouting",
                   "--no-rerun", "--mode", "client", "--connect", endpoint]  # fmt: skip
         for name in ("channel", "slave", "master"):
-            procs.append(subprocess.Popen([sys.executable, "-m", name, *common], cwd=ROOT,
-                                          stderr=(tmp_path / f"{name}.log").open("w")))  # fmt: skip
+            with (tmp_path / f"{name}.log").open("w") as log:
+                procs.append(subprocess.Popen([sys.executable, "-m", name, *common], cwd=ROOT, stderr=log))
         for p in procs:
             assert p.wait(timeout=90) == 0
     finally:
