@@ -3,7 +3,13 @@
 Used unchanged by the offline simulator and the real-time processes. Every
 offered packet is counted exactly once: accepted, or rejected by one reason
 (a codec reason such as ``bad_checksum``, or ``wrong_kind``,
-``foreign_run``, ``duplicate``, ``stale``).
+``foreign_run``, ``bad_seq``, ``from_future``, ``duplicate``, ``stale``).
+
+A sender's sequence number is its tick index, so seq * dt must equal the send
+time it carries (``bad_seq`` otherwise), and nothing may be sent more than
+``max_ahead`` seconds after the receiver's own clock (``from_future``): a
+hostile or broken packet with a huge sequence number is refused instead of
+locking every later, genuine packet out as stale.
 """
 
 from __future__ import annotations
@@ -17,9 +23,11 @@ from common.codec import CodecError, StateMsg, check_header, decode
 class Receiver:
     """Keeps the newest valid packet of one kind from one run."""
 
-    def __init__(self, kind: int, run_tag: int) -> None:
+    def __init__(self, kind: int, run_tag: int, dt: float | None = None, max_ahead: float = 1.0) -> None:
         self.kind = kind
         self.run_tag = run_tag
+        self.dt = dt
+        self.max_ahead = max_ahead
         self.latest: StateMsg | None = None
         self.received = 0
         self.accepted = 0
@@ -40,8 +48,16 @@ class Receiver:
             if tag != self.run_tag:
                 self.rejected["foreign_run"] += 1
                 return False
-            if math.isfinite(sent):
-                self.delay_log.append((seq, now - sent))
+            if not math.isfinite(sent):
+                self.rejected["non_finite"] += 1
+                return False
+            if self.dt is not None and abs(seq * self.dt - sent) > 0.5 * self.dt:
+                self.rejected["bad_seq"] += 1
+                return False
+            if sent > now + self.max_ahead:
+                self.rejected["from_future"] += 1
+                return False
+            self.delay_log.append((seq, now - sent))
             last = self.latest
             if last is not None and seq <= last.seq:
                 self.rejected["duplicate" if seq == last.seq else "stale"] += 1

@@ -100,7 +100,7 @@ class SideProcess:
         self.tag = run_tag(self.run_id)
         self.side = make_side(self.cfg, role, args.controller, self.tag)
         self.other = "slave" if role == "master" else "master"
-        self.rx = Receiver(KIND_SLAVE if role == "master" else KIND_MASTER, self.tag)
+        self.rx = Receiver(KIND_SLAVE if role == "master" else KIND_MASTER, self.tag, self.cfg.sim.dt)
         self.rx_lock = threading.Lock()
         self.stop = threading.Event()
         self.events: list[dict[str, Any]] = []

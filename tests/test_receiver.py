@@ -41,3 +41,25 @@ def test_one_way_delay_is_measured_from_the_send_time_for_every_valid_packet() -
     rx.offer(_pkt(3, tag=run_tag("x"), t=0.0), 2.2)  # foreign: not ours to measure
     assert [s for s, _ in rx.delay_log] == [2, 1]
     assert rx.delays[0] == 0.125 and abs(rx.delays[1] - 0.226) < 1e-12
+
+
+def test_sequence_and_time_must_agree_and_nothing_comes_from_the_future() -> None:
+    rx = Receiver(KIND_MASTER, TAG, dt=1e-3)
+    assert rx.offer(_pkt(100), 0.2)  # seq 100 sent at 0.1 s
+    assert not rx.offer(_pkt(2**40, t=0.15), 0.2)  # huge seq with a plausible time: inconsistent
+    assert not rx.offer(_pkt(10_000), 0.2)  # sent at 10 s, received at 0.2 s
+    assert rx.rejected == {"bad_seq": 1, "from_future": 1}
+    assert rx.offer(_pkt(101), 0.21)  # genuine traffic is not locked out
+    assert rx.latest.seq == 101
+
+
+def test_non_finite_send_time_is_rejected_before_anything_else() -> None:
+    import struct
+    import zlib
+
+    data = bytearray(_pkt(5))
+    data[16:24] = struct.pack("<d", float("nan"))
+    data[-4:] = struct.pack("<I", zlib.crc32(bytes(data[:-4])))
+    rx = Receiver(KIND_MASTER, TAG, dt=1e-3)
+    assert not rx.offer(bytes(data), 1.0)
+    assert rx.rejected == {"non_finite": 1} and rx.delay_log == []
