@@ -147,6 +147,11 @@ class ImpedanceController:
             self.dob.applied(tau, j, f_ext)
         return ControlOutput(tau, d_hat, f_comp, w_norm)
 
+    def applied(self, tau: Vec2, jac: Mat2, f_ext: Vec2) -> None:
+        """The torque really applied this tick, when limits or a safe state changed it [N m]."""
+        if self.dob is not None:
+            self.dob.applied(tau, jac, f_ext)
+
     def hold(self, periods: int) -> None:
         """``periods`` control periods passed with the last torque held and no update."""
         if self.dob is not None:

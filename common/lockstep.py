@@ -47,6 +47,7 @@ class SimResult:
     delays_s2m: np.ndarray
     channel: dict[str, dict[str, object]]
     receivers: dict[str, dict[str, object]]
+    safety: dict[str, dict[str, object]]
     diverged: bool
     diverged_reason: str | None
     steps: int
@@ -96,8 +97,8 @@ def simulate(cfg: Config, controller: str, seed: int, run_id: str = "offline") -
             rx_master.offer(pkt, at)
         for at, pkt in m2s.deliver(t):
             rx_slave.offer(pkt, at)
-        tm = master.control(t, rx_master.latest)
-        ts = slave.control(t, rx_slave.latest)
+        tm = master.control(t, rx_master.latest, rx_master.latest_arrival)
+        ts = slave.control(t, rx_slave.latest, rx_slave.latest_arrival)
         m2s.send(encode(tm.msg), t)
         s2m.send(encode(ts.msg), t)
         log_m.append(tm.log)
@@ -122,10 +123,18 @@ def simulate(cfg: Config, controller: str, seed: int, run_id: str = "offline") -
         delays_s2m=np.column_stack([s2m.send_times, s2m.delays]).reshape(-1, 2),
         channel={name: _link_stats(link) for name, link in (("m2s", m2s), ("s2m", s2m))},
         receivers={"master": rx_master.stats(), "slave": rx_slave.stats()},
+        safety={side.role: safety_stats(side) for side in (master, slave)},
         diverged=reason is not None,
         diverged_reason=reason,
         steps=steps,
     )
+
+
+def safety_stats(side: Side) -> dict[str, object]:
+    """Watchdog trips, time spent tripped [s], joint-ticks speed-limited and torque-clipped."""
+    w = side.watchdog
+    return {"watchdog_trips": w.trips, "watchdog_tripped_s": w.tripped_ticks * side.dt,
+            "dq_limited": side.dq_limited, "tau_clipped": side.tau_clipped}  # fmt: skip
 
 
 def delay_trace(p: LinkParams) -> np.ndarray | None:

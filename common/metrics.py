@@ -95,6 +95,7 @@ def compute(cfg: Config, r: SimResult) -> dict[str, Any]:
         "delay_s2m_s": delay_stats(r.delays_s2m[:, 1], cfg.channel.s2m.delay),
         "channel": r.channel,
         "receivers": r.receivers,
+        "safety": r.safety,
     }
     return _clean(out)
 

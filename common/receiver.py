@@ -29,6 +29,7 @@ class Receiver:
         self.dt = dt
         self.max_ahead = max_ahead
         self.latest: StateMsg | None = None
+        self.latest_arrival: float | None = None  # when ``latest`` arrived [s]
         self.received = 0
         self.accepted = 0
         self.rejected: Counter[str] = Counter()
@@ -67,6 +68,7 @@ class Receiver:
             self.rejected[err.reason] += 1
             return False
         self.latest = msg
+        self.latest_arrival = now
         self.accepted += 1
         return True
 

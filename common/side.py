@@ -23,6 +23,7 @@ from common.arm import ArmParams, Vec2, task_acceleration, transpose_times
 from common.codec import KIND_MASTER, KIND_SLAVE, StateMsg
 from common.controller import ControllerParams, ImpedanceController
 from common.plant import DisturbanceParams, Plant, WaterParams
+from common.safety import SafetyParams, Watchdog, hold_torque, limit
 from common.scenario import DesiredPath, HumanForceParams, human_force
 
 Role = Literal["master", "slave"]
@@ -31,7 +32,7 @@ Role = Literal["master", "slave"]
 LOG_COLUMNS: tuple[tuple[str, int], ...] = (
     ("q", 2), ("dq", 2), ("x", 2), ("dx", 2), ("ddx", 2), ("tau", 2),
     ("f_ext", 2), ("f_meas", 2), ("f_coupling", 2), ("d_hat", 2), ("d_true", 2),
-    ("d_ext", 2), ("f_comp", 2), ("w_norm", 1), ("remote_age", 1),
+    ("d_ext", 2), ("f_comp", 2), ("w_norm", 1), ("remote_age", 1), ("safe", 1), ("limited", 1),
 )  # fmt: skip
 
 
@@ -45,6 +46,7 @@ class SideParams:
     dq0: tuple[float, float] = (0.0, 0.0)
     disturbance: DisturbanceParams = field(default_factory=DisturbanceParams)
     water: WaterParams = field(default_factory=WaterParams)
+    safety: SafetyParams = field(default_factory=SafetyParams)
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,7 @@ class Tick(NamedTuple):
     log: tuple[float, ...]  # one row of LOG_COLUMNS
     xd: Vec2  # desired position at this tick [m]
     dxd: Vec2  # desired velocity at this tick [m/s]
+    event: str | None = None  # "watchdog tripped: ..." / "watchdog recovered: ..." on a transition
 
 
 class Side:
@@ -92,13 +95,34 @@ class Side:
         self.y = (params.q0[0], params.q0[1], params.dq0[0], params.dq0[1])
         self._t = 0.0
         self._u: Vec2 = (0.0, 0.0)
+        self.watchdog = Watchdog(params.safety.watchdog_s)
+        self._q_hold: Vec2 = (params.q0[0], params.q0[1])
+        self.dq_limited = 0  # joint-ticks under the joint-speed damper
+        self.tau_clipped = 0  # joint-ticks with a clipped torque
 
-    def control(self, t: float, remote: StateMsg | None) -> Tick:
-        """Run the controller at time ``t`` [s] against the newest ``remote`` state."""
+    def control(self, t: float, remote: StateMsg | None, arrived: float | None = None) -> Tick:
+        """Run the controller at time ``t`` [s] against the newest ``remote`` state.
+
+        ``arrived`` [s]: when that state arrived (default: its send time); the
+        watchdog trips when nothing newer arrived for ``safety.watchdog_s``.
+        """
         self._t = t
         y = self.y
         q, dq = (y[0], y[1]), (y[2], y[3])
         k = self.coupling
+        if remote is not None and arrived is None:
+            arrived = remote.t
+        event = self.watchdog.update(t, arrived)
+        safe = self.watchdog.tripped
+        if event == "tripped":
+            self._q_hold = q
+            what = "holding position" if self.role == "slave" else "force reflection off"
+            event = f"watchdog tripped: nothing from the {'master' if self.role == 'slave' else 'slave'} " \
+                    f"for {self.watchdog.timeout:.3f} s; {what}"  # fmt: skip
+        elif event == "recovered":
+            event = "watchdog recovered: fresh packets again"
+        if safe:
+            remote = None  # never act on, or reflect, a stale state
         if self.role == "master":
             f_h = human_force(k.human, t)
             r = remote.ddx if remote is not None else (0.0, 0.0)
@@ -111,17 +135,26 @@ class Side:
             f_ext = f_meas = f_coupling
         xd, dxd, ddxd = self.path(t)
         out = self.controller.update(q, dq, xd, dxd, ddxd, f_ext, (q[0], q[1], r[0], r[1]))
+        nom = self.controller.last_terms
+        tau_cmd = out.tau
+        sp = self.params.safety
+        if safe and self.role == "slave":
+            tau_cmd = hold_torque(sp, q, dq, self._q_hold, nom.G)
+        tau, n_dq, n_tau = limit(sp, tau_cmd, dq)
+        self.dq_limited += n_dq
+        self.tau_clipped += n_tau
+        if tau != out.tau:
+            self.controller.applied(tau, nom.J, f_ext)  # the DOB must see what was really applied
 
         # What the sensors see, from the true plant: x, dx, and ddx under this torque.
         true = self.plant.terms(q, dq)
-        u = self.plant.generalized_force(t, true, out.tau, f_ext)
+        u = self.plant.generalized_force(t, true, tau, f_ext)
         self._u = u
         ddq = self.plant.acceleration(t, true, dq, u)
         x, dx, j = true.x, true.dx, true.J
         ddx = task_acceleration(j, true.dJ, dq, ddq)
-        nom = self.controller.last_terms
         jtf = transpose_times(nom.J, f_ext)
-        m, cdq, g, tau = nom.M, nom.Cdq, nom.G, out.tau
+        m, cdq, g = nom.M, nom.Cdq, nom.G
         # What a DOB on the nominal model should see: d plus every model error [N m].
         d_true = (
             m[0] * ddq[0] + m[1] * ddq[1] + cdq[0] + g[0] - tau[0] - jtf[0],
@@ -134,10 +167,10 @@ class Side:
         age = t - remote.t if remote is not None else math.nan
         d_ext = self.plant.disturbance(t)
         log = (
-            *q, *dq, *x, *dx, *ddx, *out.tau, *f_ext, *f_meas, *f_coupling, *out.d_hat, *d_true,
-            *d_ext, *out.f_comp, out.w_norm, age,
+            *q, *dq, *x, *dx, *ddx, *tau, *f_ext, *f_meas, *f_coupling, *out.d_hat, *d_true,
+            *d_ext, *out.f_comp, out.w_norm, age, float(safe), float(n_dq + n_tau),
         )  # fmt: skip
-        return Tick(msg, log, xd, dxd)
+        return Tick(msg, log, xd, dxd, event)
 
     def advance(self) -> None:
         """Integrate the plant over one period with the last tick's inputs held.

@@ -53,6 +53,7 @@ def live_metrics(cfg: Config, out: Path, controller: str, seed: int, processes: 
         delays_s2m=np.column_stack([ch["s2m_arrival"], ch["s2m_delay"]]).reshape(-1, 2),
         channel={d: processes.get("channel", {}).get("directions", {}).get(d, {}) for d in ("m2s", "s2m")},
         receivers={r: processes.get(r, {}).get("packets", {}) for r in ("master", "slave")},
+        safety={r: processes.get(r, {}).get("safety", {}) for r in ("master", "slave")},
         diverged=diverged,
         diverged_reason="a side reported a non-finite state" if diverged else None,
         steps=len(common_k),
@@ -60,6 +61,7 @@ def live_metrics(cfg: Config, out: Path, controller: str, seed: int, processes: 
     metrics = compute(cfg, result)
     metrics.pop("channel")
     metrics.pop("receivers")
+    metrics.pop("safety")
     metrics["ticks_in_both"] = len(common_k)
     metrics["transport_extra_latency_us"] = {
         "m2s": transport_extra_us(s["rx_seq"], s["rx_delay"], ch["m2s_seq"], ch["m2s_delay"]),

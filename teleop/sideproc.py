@@ -29,7 +29,7 @@ from common.arm import elbow_position
 from common.codec import KIND_MASTER, KIND_SLAVE, encode, run_tag
 from common.config import ConfigError, load
 from common.controller import CONTROLLERS
-from common.lockstep import make_side
+from common.lockstep import make_side, safety_stats
 from common.receiver import Receiver
 from common.side import LOG_COLUMNS, Role
 from teleop import origin, topics
@@ -200,7 +200,9 @@ class SideProcess:
                 if k >= n_end:
                     break
             t = k * dt
-            tick = side.control(t, rx.latest)
+            tick = side.control(t, rx.latest, rx.latest_arrival)
+            if tick.event is not None:
+                self.note(tick.event, "WARN" if "tripped" in tick.event else "INFO")
             pub.put(encode(tick.msg))
             self.published += 1
             side.advance()
@@ -230,6 +232,7 @@ class SideProcess:
         return {
             "name": self.role, "t": t, "published": self.published, "rx": rx,
             "overruns": st.overruns, "skipped": st.skipped,
+            "safe_state": self.side.watchdog.tripped, "safety": safety_stats(self.side),
             "lateness_us_last_s": summary(st.lateness_us[-STATUS_EVERY:]),
         }  # fmt: skip
 
@@ -286,6 +289,7 @@ class SideProcess:
             "cpu_s": time.process_time(),
             "published": self.published,
             "packets": rx,
+            "safety": safety_stats(self.side),
             "one_way_delay_s": summary(delays),
             "events": self.events,
             "exit_code": self.exit_code,
