@@ -57,6 +57,13 @@ def parser() -> argparse.ArgumentParser:
         help="origin = S seconds after master and slave are both up (default: 0.5)",
     )
     p.add_argument(
+        "--adopt-timeout",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="at start, look this long for a running run's origin to adopt (default: 1)",
+    )
+    p.add_argument(
         "--spin-us",
         type=float,
         default=0.0,
@@ -163,6 +170,16 @@ class ChannelProcess:
             self.t0 = t0
             self.note(f"origin set: t0 = {t0:.6f} (in {self.args.start_delay:.3f} s)")
 
+    def _adopt_origin(self, session: zenoh.Session) -> None:
+        """A channel (re)started into a running run takes its origin from the sides still up."""
+        try:
+            t0, _, _ = origin.fetch(session, self.run_id, self.stop, timeout_s=self.args.adopt_timeout, samples=1)
+        except (TimeoutError, origin.StoppedError):
+            return
+        self.clock = RunClock(t0)
+        self.t0 = t0
+        self.note(f"joined a running run: adopted its origin t0 = {t0:.6f} (t = {self.clock.now():.3f} s)", "WARN")
+
     def fate(self, direction: str, arrival: float, data: bytes) -> list[tuple[float, bytes]]:
         """Deliveries of one packet (the core's LinkModel), with their bookkeeping."""
         d = self.dirs[direction]
@@ -224,6 +241,8 @@ class ChannelProcess:
                                            lambda s, d=d: loop.offer(d, s.payload.to_bytes()))
                 for d in DIRECTIONS
             ]  # fmt: skip
+            if self.t0 is None:
+                self._adopt_origin(session)
             origin_q = origin.serve(session, self.run_id, lambda: self.t0)
             link_q = session.declare_queryable(topics.link(self.run_id), self.on_link_query)
             alive_sub = session.liveliness().declare_subscriber(topics.alive(self.run_id), self.on_alive, history=True)

@@ -24,11 +24,18 @@ class StoppedError(Exception):
     """The process was asked to stop while it waited for the origin."""
 
 
-def serve(session: zenoh.Session, run: str, t0: Callable[[], float | None]) -> zenoh.Queryable:
-    """Declare the origin queryable; ``t0()`` gives the origin or None while unset."""
+def serve(
+    session: zenoh.Session, run: str, t0: Callable[[], float | None], now: Callable[[], float] = time.time
+) -> zenoh.Queryable:
+    """Declare the origin queryable; ``t0()`` gives the origin or None while unset.
+
+    The channel serves it, and so does every side once it has the origin
+    (``now`` then maps its clock onto the channel's), so that a restarted
+    channel or side finds the running run's origin from whoever is still up.
+    """
 
     def on_query(query: zenoh.Query) -> None:
-        query.reply(query.key_expr, json.dumps({"t0": t0(), "now": time.time()}))
+        query.reply(query.key_expr, json.dumps({"t0": t0(), "now": now()}))
 
     return session.declare_queryable(topics.origin(run), on_query)
 

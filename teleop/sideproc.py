@@ -160,6 +160,7 @@ class SideProcess:
                     return 0
             self.clock = RunClock(t0, offset)
             self.sync = {"t0_unix": t0, "clock_offset_s": offset, "clock_rtt_s": rtt}
+            origin_q = origin.serve(session, self.run_id, lambda: t0, lambda: time.time() + offset)
             sub = session.declare_subscriber(topics.data(self.run_id, self._rx_dir(), "delayed"), self.on_packet)
             pub = publisher(session, topics.data(self.run_id, self._tx_dir(), "raw"))
             status = session.declare_publisher(topics.status(self.run_id, self.role))
@@ -167,6 +168,7 @@ class SideProcess:
                 self._loop(pub, status)
             finally:
                 drop_realtime()
+                origin_q.undeclare()
                 sub.undeclare()
                 alive_sub.undeclare()
                 token.undeclare()

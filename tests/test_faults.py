@@ -1,0 +1,81 @@
+"""Crashes mid-run: kill -9 and restart of the channel, then of the slave."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from teleop.runner import free_port, wait_port
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _events(doc: dict) -> list[str]:
+    return [e["text"] for e in doc["events"]]
+
+
+def test_channel_and_slave_killed_and_restarted_mid_run(tmp_path: Path) -> None:
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    common = ["--run-id", "faults", "--duration", "14", "--no-multicast-scouting", "--no-rerun"]
+    logs: list = []
+
+    def start(name: str, out: Path, *extra: str) -> subprocess.Popen:
+        out.mkdir(exist_ok=True)
+        log = (out / f"{name}.log").open("w")
+        logs.append(log)
+        return subprocess.Popen([sys.executable, "-m", name, *extra, *common, "--out", str(out)], cwd=ROOT,
+                                stderr=log, stdout=subprocess.DEVNULL)  # fmt: skip
+
+    channel_args = ("--listen", endpoint, "--mode", "router")
+    side_args = ("--connect", endpoint, "--mode", "client")
+    a, b = tmp_path / "first", tmp_path / "second"
+    procs = {"channel": start("channel", a, *channel_args)}
+    assert wait_port(port, 30, procs["channel"])
+    procs["slave"] = start("slave", a, *side_args)
+    procs["master"] = start("master", a, *side_args)
+    try:
+        deadline = time.monotonic() + 40
+        while "origin set" not in (a / "channel.log").read_text():
+            assert time.monotonic() < deadline, (a / "channel.log").read_text()
+            time.sleep(0.1)
+        time.sleep(3.5)
+        os.kill(procs["channel"].pid, signal.SIGKILL)  # the network dies with it
+        procs["channel"].wait()
+        time.sleep(1.5)
+        procs["channel"] = start("channel", b, *channel_args)  # same endpoint, no --t0: it must adopt the origin
+        time.sleep(3.0)
+        os.kill(procs["slave"].pid, signal.SIGKILL)
+        procs["slave"].wait()
+        procs["slave"] = start("slave", b, *side_args)
+        for name in ("master", "slave", "channel"):
+            assert procs[name].wait(timeout=60) == 0, name
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+        for log in logs:
+            log.close()
+    master = json.loads((a / "master.json").read_text())
+    slave = json.loads((b / "slave.json").read_text())
+    channel = json.loads((b / "channel.json").read_text())
+    ev = _events(master)
+    # the master kept its loop on time through both crashes and noticed each one
+    assert master["exit_code"] == 0 and master["ticks"] > 13_000
+    assert master["lateness_us"]["p99"] < 5_000
+    assert any("channel gone" in e for e in ev) and any("slave gone" in e for e in ev)
+    assert master["safety"]["watchdog_trips"] >= 2
+    assert any("watchdog recovered" in e for e in ev)
+    # the restarted channel joined the same run instead of starting a new clock
+    assert channel["t0_unix"] == master["t0_unix"] == slave["t0_unix"]
+    assert any("adopted its origin" in e for e in _events(channel))
+    assert channel["directions"]["m2s"]["delivered"] > 3000
+    # the restarted slave joined late, on the same time base, and was accepted by the master
+    assert any("joined late" in e for e in _events(slave))
+    assert 3000 < slave["ticks"] < 9000 and slave["packets"]["accepted"] > 300
+    assert master["packets"]["accepted"] > 1500
