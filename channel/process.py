@@ -234,7 +234,8 @@ class ChannelProcess:
                 t = self.now()
                 return self.stop.is_set() or (args.duration is not None and t > args.duration + 1.0)
 
-            loop = ReleaseLoop(self.now, self.fate, publish, args.spin_us * 1e-6, released, idle)
+            end = args.duration if args.duration is not None else float("inf")
+            loop = ReleaseLoop(self.now, self.fate, publish, args.spin_us * 1e-6, released, idle, end)
             self.loop = loop
             subs = [
                 session.declare_subscriber(topics.data(self.run_id, d, "raw"),
@@ -270,10 +271,13 @@ class ChannelProcess:
         loop = self.loop
         rel = loop.release_error_s if loop else {"m2s": [], "s2m": []}
         dirs: dict[str, Any] = {}
+        flight = loop.in_flight_by_direction() if loop else {"m2s": 0, "s2m": 0}
         for name, d in self.dirs.items():
             dirs[name] = {
                 "in": d.received,
                 "delivered": loop.released[name] if loop else 0,
+                "due_after_end": loop.after_end[name] if loop else 0,
+                "in_flight_at_end": flight[name],
                 "dropped": dict(sorted(d.dropped.items())),
                 "duplicated": d.duplicated,
                 "corrupted": d.corrupted,

@@ -32,6 +32,7 @@ class ReleaseLoop:
         spin_s: float = 0.0,
         on_release: Callable[[str, float, float], None] | None = None,
         idle: Callable[[float], None] | None = None,
+        end: float = float("inf"),
     ) -> None:
         self._now = now
         self._fate = fate
@@ -39,6 +40,8 @@ class ReleaseLoop:
         self._spin = spin_s
         self._on_release = on_release
         self._idle = idle
+        self._end = end  # packets due after the run's end are held back, counted, never sent
+        self.after_end: dict[str, int] = {"m2s": 0, "s2m": 0}
         self._in: queue.SimpleQueue = queue.SimpleQueue()
         self._heap: list[tuple[float, int, str, bytes]] = []
         self._n = 0
@@ -54,6 +57,12 @@ class ReleaseLoop:
     @property
     def in_flight(self) -> int:
         return len(self._heap)
+
+    def in_flight_by_direction(self) -> dict[str, int]:
+        out = {"m2s": 0, "s2m": 0}
+        for _, _, d, _ in self._heap:
+            out[d] += 1
+        return out
 
     def run(self, should_stop: Callable[[], bool], max_wait: float = 0.05) -> None:
         """Serve until ``should_stop()``; it is checked at least every ``max_wait`` s."""
@@ -86,6 +95,9 @@ class ReleaseLoop:
                     item = None
 
     def _send(self, direction: str, data: bytes, due: float) -> None:
+        if due > self._end:
+            self.after_end[direction] += 1
+            return
         err = self._now() - due  # the release instant is when the packet is handed to Zenoh
         try:
             self._publish(direction, data)

@@ -432,6 +432,7 @@ def _compose(cfg: Config, args: argparse.Namespace, out: Path, run_id: str, fail
     return {
         "run_id": run_id,
         "controller": args.controller,
+        "accounting": accounting(processes),
         "duration_s": args.duration,
         "seed": args.seed,
         "wall_s": wall_s,
@@ -440,6 +441,50 @@ def _compose(cfg: Config, args: argparse.Namespace, out: Path, run_id: str, fail
         "processes": processes,
         "metrics": metrics,
     }
+
+
+def accounting(processes: dict[str, Any]) -> dict[str, Any]:
+    """Where every packet a sender published went, per direction.
+
+    published = arrived at the channel + lost on the way there;
+    arrived (+ duplicates made) = dropped by cause + delivered + due after the end + in flight at the end;
+    delivered = received (the receivers keep listening 0.25 s after their last tick);
+    received = accepted + rejected by reason (stale and duplicate ones are superseded).
+    ``unaccounted`` counts what no category explains; it should be 0.
+    """
+    out: dict[str, Any] = {}
+    ch = processes.get("channel", {}).get("directions", {})
+    for d, sender, receiver in (("m2s", "master", "slave"), ("s2m", "slave", "master")):
+        s, r, c = processes.get(sender, {}), processes.get(receiver, {}), ch.get(d)
+        if c is None or "published" not in s or "packets" not in r:
+            out[d] = {"error": "incomplete stats (a process died before writing them)"}
+            continue
+        dropped = sum(c["dropped"].values())
+        pk = r["packets"]
+        out[d] = {
+            "published": s["published"],
+            "channel_in": c["in"],
+            "lost_before_channel": s["published"] - c["in"],
+            "dropped": c["dropped"],
+            "duplicated": c["duplicated"],
+            "delivered": c["delivered"],
+            "in_flight_at_end": c["in_flight_at_end"],
+            "due_after_end": c["due_after_end"],
+            "received": pk["received"],
+            "accepted": pk["accepted"],
+            "rejected": pk["rejected"],
+            "unaccounted": {
+                "channel": c["in"]
+                + c["duplicated"]
+                - dropped
+                - c["delivered"]
+                - c["due_after_end"]
+                - c["in_flight_at_end"],
+                "channel_to_receiver": c["delivered"] - pk["received"],
+                "receiver": pk["received"] - pk["accepted"] - sum(pk["rejected"].values()),
+            },
+        }
+    return out
 
 
 def _merge_recordings(out: Path, mode: str, arg: str | None) -> Path | None:

@@ -38,6 +38,7 @@ from teleop.live_log import LiveLog, side_blueprint, view_points
 from teleop.stats import summary, write_json
 from teleop.zsession import add_zenoh_args, open_session, publisher, zenoh_config
 
+LINGER_S = 0.25  # after the last tick, keep receiving this long [s]
 ARM_EVERY = 33  # ticks between arm drawings (~30 Hz at 1 kHz)
 STATUS_EVERY = 1000  # ticks between status messages (1 Hz at 1 kHz)
 
@@ -166,6 +167,9 @@ class SideProcess:
             status = session.declare_publisher(topics.status(self.run_id, self.role))
             try:
                 self._loop(pub, status)
+                # Linger: packets the channel released up to the run's end are still in
+                # transit; receive (and count) them before unsubscribing.
+                time.sleep(LINGER_S)
             finally:
                 drop_realtime()
                 origin_q.undeclare()

@@ -51,6 +51,16 @@ def test_run_exits_zero_and_every_process_exits_zero(live_run) -> None:
         assert v["in"] > 9000 and v["delivered"] + sum(v["dropped"].values()) <= v["in"]
 
 
+def test_every_packet_is_accounted_for(live_run) -> None:
+    out, _ = live_run
+    acc = json.loads((out / "run.json").read_text())["accounting"]
+    for d in ("m2s", "s2m"):
+        a = acc[d]
+        assert a["published"] > 9000
+        assert a["lost_before_channel"] == 0  # reliable, BLOCK: Zenoh lost nothing on the way in
+        assert a["unaccounted"] == {"channel": 0, "channel_to_receiver": 0, "receiver": 0}, a
+
+
 def test_delays_the_slave_measured_follow_the_injected_law(live_run) -> None:
     out, _ = live_run
     slave = np.load(out / "slave_trace.npz")
