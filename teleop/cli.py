@@ -101,6 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     from teleop import linkcmd
 
     linkcmd.add_parser(sub)
+    from teleop import secure
+
+    secure.add_parser(sub)
     for name, what in (("master", "the master side"), ("slave", "the slave side"), ("channel", "the delaying channel")):
         sub.add_parser(
             name,
@@ -162,6 +165,10 @@ def main(argv: list[str] | None = None) -> int:
         from teleop import simcmd
 
         return simcmd.main(cfg, args.controller, args.duration, args.seed, args.out, args.rrd, not args.no_figures)
+    if args.command == "secure":
+        from teleop import secure
+
+        return secure.main(args)
     if args.command == "link":
         from teleop import linkcmd
 

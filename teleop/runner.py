@@ -80,6 +80,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     r.add_argument("--no-rt", action="store_true", help="never use SCHED_FIFO, even where permitted")
     r.add_argument("--pin", action="store_true", help="pin master to CPU 0 and slave to CPU 1")
+    r.add_argument(
+        "--secure",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="run over mutual TLS with passwords and an ACL, from the files of 'teleop secure --out DIR'",
+    )
     r.add_argument("--connect-timeout", type=float, default=60.0, metavar="S",
                    help="give up if the processes are not all connected after S s (default: 60)")  # fmt: skip
 
@@ -283,6 +290,13 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
     if args.duration <= 0:
         print("teleop run: --duration must be > 0", file=sys.stderr)
         return 2
+    if args.secure is not None:
+        missing = [f"{n}.json5" for n in ("channel", "master", "slave", "operator")
+                   if not (args.secure / f"{n}.json5").exists()]  # fmt: skip
+        if missing:
+            print(f"teleop run: --secure {args.secure}: missing {', '.join(missing)} (make them with teleop secure "
+                  f"--out {args.secure})", file=sys.stderr)  # fmt: skip
+            return 2
     if args.no_rt:
         args.rt_priority = None
     elif args.rt_priority is None and rt_permitted():
@@ -325,12 +339,18 @@ def _run_children(cfg: Config, args: argparse.Namespace, out: Path, run_id: str,
                   grpc_url: str | None) -> tuple[int, str | None, bool]:  # fmt: skip
     """Start, supervise and stop the three children; write run.json: (exit code, failure, interrupted)."""
     zport = args.zenoh_port or free_port()
-    endpoint = f"tcp/127.0.0.1:{zport}"
+    secure: Path | None = args.secure
+    endpoint = f"tls/localhost:{zport}" if secure else f"tcp/127.0.0.1:{zport}"
     common = ["--run-id", run_id, "--duration", str(args.duration), "--out", str(out), "--no-multicast-scouting"]
     if args.config is not None:
         common += ["--config", str(args.config)]
-    if args.zenoh_config is not None:
-        common += ["--zenoh-config", str(args.zenoh_config)]
+
+    def zconf(name: str) -> list[str]:
+        """Each process's Zenoh config: its own identity in a secured run, else the shared file, if any."""
+        if secure:
+            return ["--zenoh-config", str(secure / f"{name}.json5")]
+        return ["--zenoh-config", str(args.zenoh_config)] if args.zenoh_config is not None else []
+
     if mode == "off":
         common += ["--no-rerun"]
     elif grpc_url:
@@ -349,7 +369,7 @@ def _run_children(cfg: Config, args: argparse.Namespace, out: Path, run_id: str,
         ch_args = ["channel", "--listen", endpoint, "--mode", "router", "--seed", str(args.seed)]
         if args.rt_priority is not None:
             ch_args += ["--rt-priority", str(args.rt_priority)]
-        ch = Child("channel", [*py, *ch_args, *common], out)
+        ch = Child("channel", [*py, *ch_args, *common, *zconf("channel")], out)
         children.append(ch)
         if not wait_port(zport, 30.0, ch.proc):
             failure = f"channel did not listen on {endpoint} ({ch.describe_exit()}); see {ch.log_path}"
@@ -362,10 +382,11 @@ def _run_children(cfg: Config, args: argparse.Namespace, out: Path, run_id: str,
                     extra += ["--rt-priority", str(args.rt_priority), "--spin-us", "0"]
                 if args.pin:
                     extra += ["--cpu", str(1 - i)]
-                children.append(Child(name, [*py, name, *side, *extra, *common], out))
+                children.append(Child(name, [*py, name, *side, *extra, *common, *zconf(name)], out))
             pids = {c.name: c.proc.pid for c in children} | {"supervisor": os.getpid()}
             write_json(out / "session.json", {"run_id": run_id, "zenoh_endpoint": endpoint, "pids": pids})
-            t0, failure = _wait_connected(endpoint, run_id, args.zenoh_config, args.connect_timeout, children,
+            watcher = secure / "operator.json5" if secure else args.zenoh_config
+            t0, failure = _wait_connected(endpoint, run_id, watcher, args.connect_timeout, children,
                                           interrupted)  # fmt: skip
             if t0 is not None:
                 rt = f"SCHED_FIFO {args.rt_priority}" if args.rt_priority is not None else "no real-time priority"
