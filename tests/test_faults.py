@@ -15,6 +15,13 @@ from teleop.runner import free_port, wait_port
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _wait_for(log: Path, text: str, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while text not in (log.read_text() if log.exists() else ""):
+        assert time.monotonic() < deadline, f"{text!r} not in {log}"
+        time.sleep(0.05)
+
+
 def _events(doc: dict) -> list[str]:
     return [e["text"] for e in doc["events"]]
 
@@ -22,7 +29,7 @@ def _events(doc: dict) -> list[str]:
 def test_channel_and_slave_killed_and_restarted_mid_run(tmp_path: Path) -> None:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    common = ["--run-id", "faults", "--duration", "14", "--no-multicast-scouting", "--no-rerun"]
+    common = ["--run-id", "faults", "--duration", "16", "--no-multicast-scouting", "--no-rerun"]
     logs: list = []
 
     def start(name: str, out: Path, *extra: str) -> subprocess.Popen:
@@ -40,16 +47,14 @@ def test_channel_and_slave_killed_and_restarted_mid_run(tmp_path: Path) -> None:
     procs["slave"] = start("slave", a, *side_args)
     procs["master"] = start("master", a, *side_args)
     try:
-        deadline = time.monotonic() + 40
-        while "origin set" not in (a / "channel.log").read_text():
-            assert time.monotonic() < deadline, (a / "channel.log").read_text()
-            time.sleep(0.1)
+        _wait_for(a / "channel.log", "origin set", 40)
         time.sleep(3.5)
         os.kill(procs["channel"].pid, signal.SIGKILL)  # the network dies with it
         procs["channel"].wait()
         time.sleep(1.5)
         procs["channel"] = start("channel", b, *channel_args)  # same endpoint, no --t0: it must adopt the origin
-        time.sleep(3.0)
+        _wait_for(b / "channel.log", "slave present", 30)  # the sides are back on the restarted channel
+        time.sleep(1.0)
         os.kill(procs["slave"].pid, signal.SIGKILL)
         procs["slave"].wait()
         procs["slave"] = start("slave", b, *side_args)
@@ -66,7 +71,7 @@ def test_channel_and_slave_killed_and_restarted_mid_run(tmp_path: Path) -> None:
     channel = json.loads((b / "channel.json").read_text())
     ev = _events(master)
     # the master kept its loop on time through both crashes and noticed each one
-    assert master["exit_code"] == 0 and master["ticks"] > 13_000
+    assert master["exit_code"] == 0 and master["ticks"] > 15_000
     assert master["lateness_us"]["p99"] < 5_000
     assert any("channel gone" in e for e in ev) and any("slave gone" in e for e in ev)
     assert master["safety"]["watchdog_trips"] >= 2
@@ -77,5 +82,5 @@ def test_channel_and_slave_killed_and_restarted_mid_run(tmp_path: Path) -> None:
     assert channel["directions"]["m2s"]["delivered"] > 3000
     # the restarted slave joined late, on the same time base, and was accepted by the master
     assert any("joined late" in e for e in _events(slave))
-    assert 3000 < slave["ticks"] < 9000 and slave["packets"]["accepted"] > 300
+    assert 3000 < slave["ticks"] < 12_000 and slave["packets"]["accepted"] > 300
     assert master["packets"]["accepted"] > 1500
