@@ -84,3 +84,43 @@ def test_channel_and_slave_killed_and_restarted_mid_run(tmp_path: Path) -> None:
     assert any("joined late" in e for e in _events(slave))
     assert 3000 < slave["ticks"] < 12_000 and slave["packets"]["accepted"] > 300
     assert master["packets"]["accepted"] > 1500
+
+
+def test_a_killed_side_loses_at_most_the_last_batch_of_its_recording(tmp_path: Path) -> None:
+    """SIGKILL gives no chance to flush: what reached the .rrd tee before it is all there is."""
+    from rerun.chunk import RrdReader
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    common = ["--run-id", "killrec", "--duration", "8", "--no-multicast-scouting", "--out", str(tmp_path)]
+    procs = {}
+    with (tmp_path / "logs.txt").open("w") as log:
+        procs["channel"] = subprocess.Popen([sys.executable, "-m", "channel", "--listen", endpoint, "--mode", "router",
+                                             *common], cwd=ROOT, stderr=log)  # fmt: skip
+        try:
+            assert wait_port(port, 30, procs["channel"])
+            for name in ("slave", "master"):
+                procs[name] = subprocess.Popen([sys.executable, "-m", name, "--connect", endpoint, "--mode", "client",
+                                                *common], cwd=ROOT, stderr=log)  # fmt: skip
+            _wait_for(tmp_path / "logs.txt", "origin set", 40)
+            time.sleep(3.3)
+            os.kill(procs["slave"].pid, signal.SIGKILL)
+            killed_at = time.time()
+            assert procs["master"].wait(timeout=60) == 0
+        finally:
+            for p in procs.values():
+                if p.poll() is None:
+                    p.kill()
+                    p.wait()
+    t0 = json.loads((tmp_path / "master.json").read_text())["t0_unix"]
+    last, rows = 0.0, 0
+    for ch in RrdReader(str(tmp_path / "slave.rrd")).stream():
+        if ch.entity_path == "/x/slave" and not ch.is_static:
+            ts = ch.to_record_batch().column("sim_time").cast("int64").to_pylist()
+            rows += len(ts)
+            last = max(last, max(ts) / 1e9)
+    lost = (killed_at - t0) - last
+    print(f"killed side lost the last {lost * 1e3:.0f} ms of its recording")
+    assert 0.0 <= lost < 0.5, lost  # one 200 ms batch, plus Rerun's own buffering
+    # and nothing missing before that, but for the few ticks the overrun policy skipped
+    assert 0.98 * (round(last / 1e-3) + 1) <= rows <= round(last / 1e-3) + 1
