@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from teleop.runner import free_port, wait_port
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -86,6 +88,7 @@ def test_channel_and_slave_killed_and_restarted_mid_run(tmp_path: Path) -> None:
     assert master["packets"]["accepted"] > 1500
 
 
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # a killed writer cannot write one
 def test_a_killed_side_loses_at_most_the_last_batch_of_its_recording(tmp_path: Path) -> None:
     """SIGKILL gives no chance to flush: what reached the .rrd tee before it is all there is."""
     from rerun.chunk import RrdReader
