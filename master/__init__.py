@@ -1,2 +1,3 @@
-"""The master process (operator side). Its real-time shell on Zenoh arrives with issue 3;
-its step function is ``common.side.Side(role="master")``."""
+"""The master process (operator side): ``python -m master``.
+
+Its shell is ``teleop.sideproc``; its step function is ``common.side.Side(role="master")``."""

@@ -1,2 +1,3 @@
-"""The slave process (underwater arm). Its real-time shell on Zenoh arrives with issue 3;
-its step function is ``common.side.Side(role="slave")``."""
+"""The slave process (the underwater arm): ``python -m slave``.
+
+Its shell is ``teleop.sideproc``; its step function is ``common.side.Side(role="slave")``."""
