@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import struct
 import sys
 import threading
@@ -36,6 +35,7 @@ from common.metrics import delay_stats
 from teleop import origin, topics
 from teleop.clock import RunClock, drop_realtime, set_realtime
 from teleop.live_log import LiveLog
+from teleop.procmain import serve
 from teleop.sideproc import add_common_args
 from teleop.stats import summary, write_json
 from teleop.zsession import open_session, publisher, zenoh_config
@@ -299,6 +299,9 @@ class ChannelProcess:
             "events": self.events,
         }
 
+    def close(self) -> None:
+        self.log.close()
+
     def save(self) -> None:
         out: Path = self.args.out
         out.mkdir(parents=True, exist_ok=True)
@@ -316,24 +319,4 @@ class ChannelProcess:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    sys.setswitchinterval(args.switch_interval_us * 1e-6)  # see teleop.sideproc.main
-    try:
-        proc = ChannelProcess(args)
-    except (ConfigError, ValueError) as err:
-        print(f"channel: error: {err}", file=sys.stderr)
-        return 2
-
-    def on_signal(signum: int, frame: object) -> None:
-        proc.stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    try:
-        code = proc.run()
-    except (OSError, ValueError, zenoh.ZError) as err:
-        print(f"channel: error: {err}", file=sys.stderr)
-        code = 2
-    finally:
-        proc.save()
-        proc.log.close()
-    return code
+    return serve("channel", lambda: ChannelProcess(args), args.switch_interval_us)

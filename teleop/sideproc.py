@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import sys
 import threading
 import time
@@ -27,7 +26,7 @@ import zenoh
 
 from common.arm import elbow_position
 from common.codec import KIND_MASTER, KIND_SLAVE, encode, run_tag
-from common.config import ConfigError, load
+from common.config import load
 from common.controller import CONTROLLERS
 from common.lockstep import make_side, safety_stats
 from common.receiver import Receiver
@@ -35,6 +34,7 @@ from common.side import LOG_COLUMNS, Role
 from teleop import origin, topics
 from teleop.clock import RunClock, Ticker, drop_realtime, set_realtime
 from teleop.live_log import LiveLog, side_blueprint, view_points
+from teleop.procmain import serve
 from teleop.stats import summary, write_json
 from teleop.zsession import add_zenoh_args, open_session, publisher, zenoh_config
 
@@ -301,6 +301,9 @@ class SideProcess:
             "exit_code": self.exit_code,
         }
 
+    def close(self) -> None:
+        self.log.close()
+
     def save(self) -> None:
         """Stats JSON and the full trace; called on every exit path."""
         out = self.args.out
@@ -322,28 +325,4 @@ class SideProcess:
 
 def main(role: Role, argv: list[str] | None = None) -> int:
     args = parser(role).parse_args(argv)
-    # The logger thread and Zenoh callbacks share the GIL with the loop; the
-    # default 5 ms switch interval would let a 40 ms log batch stall a 1 ms tick.
-    sys.setswitchinterval(args.switch_interval_us * 1e-6)
-    try:
-        proc = SideProcess(role, args)
-    except (ConfigError, ValueError) as err:
-        print(f"{role}: error: {err}", file=sys.stderr)
-        return 2
-
-    def on_signal(signum: int, frame: object) -> None:
-        proc.stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    t_start = time.monotonic()
-    try:
-        code = proc.run()
-    except (OSError, ValueError, TimeoutError, zenoh.ZError) as err:
-        print(f"{role}: error: {err}", file=sys.stderr)
-        code = 2
-    finally:
-        proc.save()
-        proc.log.close()
-    print(f"[{role}] stopped after {time.monotonic() - t_start:.1f} s, exit {code}", file=sys.stderr, flush=True)
-    return code
+    return serve(role, lambda: SideProcess(role, args), args.switch_interval_us)
