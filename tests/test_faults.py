@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -116,14 +117,16 @@ def test_a_killed_side_loses_at_most_the_last_batch_of_its_recording(tmp_path: P
                     p.kill()
                     p.wait()
     t0 = json.loads((tmp_path / "master.json").read_text())["t0_unix"]
-    last, rows = 0.0, 0
+    times: list[float] = []
     for ch in RrdReader(str(tmp_path / "slave.rrd")).stream():
         if ch.entity_path == "/x/slave" and not ch.is_static:
-            ts = ch.to_record_batch().column("sim_time").cast("int64").to_pylist()
-            rows += len(ts)
-            last = max(last, max(ts) / 1e9)
+            times += [v / 1e9 for v in ch.to_record_batch().column("sim_time").cast("int64").to_pylist()]
+    times.sort()
+    last = times[-1]
     lost = (killed_at - t0) - last
     print(f"killed side lost the last {lost * 1e3:.0f} ms of its recording")
     assert 0.0 <= lost < 0.5, lost  # one 200 ms batch, plus Rerun's own buffering
-    # and nothing missing before that, but for the few ticks the overrun policy skipped
-    assert 0.98 * (round(last / 1e-3) + 1) <= rows <= round(last / 1e-3) + 1
+    # and nothing missing before that: a lost batch would leave a 200-tick hole; the
+    # overrun policy's skipped ticks leave holes of a few ms at most
+    assert max(b - a for a, b in itertools.pairwise(times)) < 0.05
+    assert times[0] < 0.01
