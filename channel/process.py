@@ -122,6 +122,7 @@ class ChannelProcess:
         self.log = LiveLog("channel", self.run_id, None if args.no_rerun else args.out / "channel.rrd",
                            None if args.no_rerun else args.rerun_url, mode="pump")  # fmt: skip
         self.loop: ReleaseLoop | None = None
+        self._origin_due = False
 
     def now(self) -> float:
         """Run time [s]; before the origin exists, NaN (packets then are dropped, counted)."""
@@ -165,10 +166,22 @@ class ChannelProcess:
         self.present.add(who)
         self.note(f"{who} present (liveliness)")
         if self.t0 is None and self.present >= {"master", "slave"}:
-            t0 = time.time() + self.args.start_delay
-            self.clock = RunClock(t0)
-            self.t0 = t0
-            self.note(f"origin set: t0 = {t0:.6f} (in {self.args.start_delay:.3f} s)")
+            self._origin_due = True  # decided in the loop thread: it may have to ask the sides first
+
+    def _decide_origin(self, session: zenoh.Session) -> None:
+        """Both sides are up and there is no origin: adopt theirs if they have one, else fix it."""
+        self._origin_due = False
+        found = origin.probe(session, self.run_id)
+        if found is not None:
+            self.clock = RunClock(found)
+            self.t0 = found
+            self.note(f"joined a running run: adopted its origin t0 = {found:.6f} (t = {self.clock.now():.3f} s)",
+                      "WARN")  # fmt: skip
+            return
+        t0 = time.time() + self.args.start_delay
+        self.clock = RunClock(t0)
+        self.t0 = t0
+        self.note(f"origin set: t0 = {t0:.6f} (in {self.args.start_delay:.3f} s)")
 
     def _adopt_origin(self, session: zenoh.Session) -> None:
         """A channel (re)started into a running run takes its origin from the sides still up."""
@@ -224,6 +237,8 @@ class ChannelProcess:
                 log.row("release", due, (err * 1e6,))
 
             def idle(now: float) -> None:
+                if self._origin_due:
+                    self._decide_origin(session)
                 log.pump(now)
                 if now >= next_status[0]:
                     next_status[0] = now + 1.0

@@ -77,3 +77,17 @@ def fetch(session: zenoh.Session, run: str, stop: threading.Event, timeout_s: fl
     if best is None:
         raise TimeoutError(f"no channel served an origin on {topics.origin(run)} within {timeout_s:.0f} s")
     return best
+
+
+def probe(session: zenoh.Session, run: str, timeout_s: float = 0.5) -> float | None:
+    """One query round: the origin some running process already has, or None."""
+    for reply in session.get(topics.origin(run), timeout=timeout_s):
+        if reply.ok is None:
+            continue
+        try:
+            t0 = json.loads(reply.ok.payload.to_bytes())["t0"]
+        except (ValueError, KeyError, TypeError):
+            continue
+        if t0 is not None:
+            return float(t0)
+    return None

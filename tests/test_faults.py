@@ -55,7 +55,9 @@ def test_channel_and_slave_killed_and_restarted_mid_run(tmp_path: Path) -> None:
         os.kill(procs["channel"].pid, signal.SIGKILL)  # the network dies with it
         procs["channel"].wait()
         time.sleep(1.5)
-        procs["channel"] = start("channel", b, *channel_args)  # same endpoint, no --t0: it must adopt the origin
+        # same endpoint, no --t0: it must adopt the origin. No start-up probe either (--adopt-timeout 0):
+        # the sides reconnect when they will, and the channel must ask them before it fixes an origin.
+        procs["channel"] = start("channel", b, *channel_args, "--adopt-timeout", "0")
         _wait_for(b / "channel.log", "slave present", 30)  # the sides are back on the restarted channel
         time.sleep(1.0)
         os.kill(procs["slave"].pid, signal.SIGKILL)
