@@ -8,6 +8,12 @@ delivery time. It does not decode packets: like a real network it forwards
 bytes (it only peeks at the sequence number for its statistics). By default
 it also hosts the Zenoh router that master and slave connect to, and the
 run's time origin (``teleop/<run>/origin``).
+
+Every packet's fate goes to ``OUT/channel.<dir>.trace`` (seq, arrival, applied
+delay, drop cause, corrupted) and every release to
+``OUT/channel.release_<dir>.trace``, in batches (``teleop.tracefile``); the
+counters go to ``OUT/channel.status.json`` once a second, so a SIGKILL loses
+at most the last batch.
 """
 
 from __future__ import annotations
@@ -38,10 +44,14 @@ from teleop.live_log import LiveLog
 from teleop.procmain import serve
 from teleop.sideproc import add_common_args
 from teleop.stats import summary, write_json
+from teleop.tracefile import IOThread, TraceWriter, read_trace, trace_path
 from teleop.zsession import open_session, publisher, zenoh_config
 
 _SEQ = struct.Struct("<Q")
 DIRECTIONS = ("m2s", "s2m")
+# ``cause`` column of the fate traces: 0 delivered, else the index of the drop cause here.
+CAUSES = ("delivered", "before_origin", "loss", "queue_full")
+FATE_COLUMNS = ("seq", "arrival_s", "delay_s", "cause", "corrupted")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -79,7 +89,7 @@ def parser() -> argparse.ArgumentParser:
 class Direction:
     """One direction's impairment state and counters (owned by the loop thread)."""
 
-    def __init__(self, name: str, params: LinkParams, rng: np.random.Generator) -> None:
+    def __init__(self, name: str, params: LinkParams, rng: np.random.Generator, out: Path, io: IOThread) -> None:
         self.name = name
         self.params = params
         self.model = LinkModel(params, delay_trace(params))
@@ -89,9 +99,8 @@ class Direction:
         self.duplicated = 0
         self.corrupted = 0
         self.dropped: Counter[str] = Counter()
-        self.seq: list[int] = []
-        self.arrival: list[float] = []
-        self.delay: list[float] = []
+        self.fates = TraceWriter(trace_path(out, "channel", name), FATE_COLUMNS, io=io)
+        self.releases = TraceWriter(trace_path(out, "channel", f"release_{name}"), ("due_s", "error_s"), io=io)
 
     def set_params(self, params: LinkParams) -> None:
         """Swap the parameters between two packets (one attribute store; the loop
@@ -110,9 +119,10 @@ class ChannelProcess:
         self.cfg = load(args.config)
         self.run_id = topics.check_run_id(args.run_id)
         rng_m2s, rng_s2m = channel_rngs(args.seed)
+        self.io = IOThread()
         self.dirs = {
-            "m2s": Direction("m2s", self.cfg.channel.m2s, rng_m2s),
-            "s2m": Direction("s2m", self.cfg.channel.s2m, rng_s2m),
+            "m2s": Direction("m2s", self.cfg.channel.m2s, rng_m2s, args.out, self.io),
+            "s2m": Direction("s2m", self.cfg.channel.s2m, rng_s2m, args.out, self.io),
         }
         self.stop = threading.Event()
         self.t0: float | None = args.t0
@@ -197,12 +207,15 @@ class ChannelProcess:
         """Deliveries of one packet (the core's LinkModel), with their bookkeeping."""
         d = self.dirs[direction]
         d.received += 1
+        seq = _SEQ.unpack_from(data, 8)[0] if len(data) >= 16 else -1
         if math.isnan(arrival):
             d.dropped["before_origin"] += 1
+            d.fates.append((seq, math.nan, math.nan, CAUSES.index("before_origin"), 0))
             return []
         fate = d.model.fate(data, arrival, d.rng)
         if fate.dropped is not None:
             d.dropped[fate.dropped] += 1
+            d.fates.append((seq, arrival, math.nan, CAUSES.index(fate.dropped), 0))
             return []
         out = []
         for dv in fate.deliveries:
@@ -211,9 +224,7 @@ class ChannelProcess:
                 d.duplicated += 1
                 continue
             d.corrupted += dv.corrupted
-            d.seq.append(_SEQ.unpack_from(data, 8)[0] if len(data) >= 16 else -1)
-            d.arrival.append(arrival)
-            d.delay.append(dv.delay)
+            d.fates.append((seq, arrival, dv.delay, 0, int(dv.corrupted)))
             self.log.row(direction, arrival, (dv.delay,))
         return out
 
@@ -234,6 +245,7 @@ class ChannelProcess:
                 pubs[d].put(data)
 
             def released(d: str, due: float, err: float) -> None:
+                self.dirs[d].releases.append((due, err))
                 log.row("release", due, (err * 1e6,))
 
             def idle(now: float) -> None:
@@ -242,7 +254,9 @@ class ChannelProcess:
                 log.pump(now)
                 if now >= next_status[0]:
                     next_status[0] = now + 1.0
-                    status.put(json.dumps(self._status()))
+                    doc = self._status()
+                    status.put(json.dumps(doc))
+                    self.io.submit(write_json, args.out / "channel.status.json", doc)  # what a SIGKILL leaves
 
             def should_stop() -> bool:
                 # Outlive the sides by 1 s so that their last packets are still delivered.
@@ -277,17 +291,25 @@ class ChannelProcess:
 
     def _status(self) -> dict[str, Any]:
         out: dict[str, Any] = {"name": "channel", "t0_unix": self.t0}
+        loop = self.loop
         for name, d in self.dirs.items():
             out[name] = {"in": d.received, "dropped": dict(d.dropped), "duplicated": d.duplicated,
-                         "corrupted": d.corrupted, "changes": d.changes}  # fmt: skip
+                         "corrupted": d.corrupted, "changes": d.changes,
+                         "delivered": loop.released[name] if loop else 0}  # fmt: skip
         return out
 
     def results(self) -> dict[str, Any]:
+        """Final stats: counters from memory, distributions from the trace files (flushed first)."""
         loop = self.loop
-        rel = loop.release_error_s if loop else {"m2s": [], "s2m": []}
         dirs: dict[str, Any] = {}
         flight = loop.in_flight_by_direction() if loop else {"m2s": 0, "s2m": 0}
+        errors = []
         for name, d in self.dirs.items():
+            d.fates.sync()
+            d.releases.sync()
+            fates, rel = read_trace(d.fates.path), read_trace(d.releases.path)
+            delays = np.asarray(fates["delay_s"])[np.asarray(fates["cause"]) == 0]
+            errors.append(np.asarray(rel["error_s"]))
             dirs[name] = {
                 "in": d.received,
                 "delivered": loop.released[name] if loop else 0,
@@ -298,38 +320,46 @@ class ChannelProcess:
                 "corrupted": d.corrupted,
                 "changes": d.changes,
                 "params": to_dict(d.params),
-                "delay_s": delay_stats(np.array(d.delay), d.params.delay),
-                "release_error_us": summary(np.array(rel[name]) * 1e6),
+                "delay_s": delay_stats(delays, d.params.delay),
+                "release_error_us": summary(errors[-1] * 1e6),
             }
         return {
             "name": "channel",
             "run_id": self.run_id,
             "seed": self.args.seed,
             "t0_unix": self.t0,
-            "release_error_us": summary(np.array(rel["m2s"] + rel["s2m"]) * 1e6),
+            "release_error_us": summary(np.concatenate(errors) * 1e6),
             "in_flight_at_end": loop.in_flight if loop else 0,
             "publish_errors": loop.publish_errors if loop else 0,
             "cpu_s": time.process_time(),
             "directions": dirs,
             "events": self.events,
+            "io_errors": self.io.errors,
         }
 
     def close(self) -> None:
+        for d in self.dirs.values():
+            d.fates.close()
+            d.releases.close()
         self.log.close()
 
     def save(self) -> None:
-        out: Path = self.args.out
-        out.mkdir(parents=True, exist_ok=True)
-        write_json(out / "channel.json", self.results())
-        arrays = {}
-        for name, d in self.dirs.items():
-            arrays[f"{name}_seq"] = np.array(d.seq, dtype=np.int64)
-            arrays[f"{name}_arrival"] = np.array(d.arrival)
-            arrays[f"{name}_delay"] = np.array(d.delay)
-            if self.loop is not None:
-                arrays[f"{name}_release_due"] = np.array(self.loop.release_due[name])
-                arrays[f"{name}_release_error"] = np.array(self.loop.release_error_s[name])
-        np.savez(out / "channel_trace.npz", **arrays)
+        """Stats JSON (the traces are already on disk but for their last batch); every exit path."""
+        write_json(self.args.out / "channel.json", self.results())
+
+
+def load_channel_trace(out: Path) -> dict[str, np.ndarray]:
+    """The channel's fates of delivered (original, not duplicate) packets as arrays, per
+    direction: ``<dir>_seq``, ``<dir>_arrival`` [s], ``<dir>_delay`` [s]; and every
+    packet's ``<dir>_cause`` with ``<dir>_all_seq`` (index into ``CAUSES``)."""
+    arrays: dict[str, np.ndarray] = {}
+    for d in DIRECTIONS:
+        f = read_trace(trace_path(out, "channel", d))
+        ok = np.asarray(f["cause"]) == 0
+        arrays[f"{d}_seq"] = np.asarray(f["seq"])[ok].astype(np.int64)
+        arrays[f"{d}_arrival"] = np.asarray(f["arrival_s"])[ok]
+        arrays[f"{d}_delay"] = np.asarray(f["delay_s"])[ok]
+    return arrays
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -45,8 +45,6 @@ class ReleaseLoop:
         self._in: queue.SimpleQueue = queue.SimpleQueue()
         self._heap: list[tuple[float, int, str, bytes]] = []
         self._n = 0
-        self.release_error_s: dict[str, list[float]] = {"m2s": [], "s2m": []}
-        self.release_due: dict[str, list[float]] = {"m2s": [], "s2m": []}
         self.released: dict[str, int] = {"m2s": 0, "s2m": 0}
         self.publish_errors = 0
 
@@ -105,7 +103,5 @@ class ReleaseLoop:
             self.publish_errors += 1
             return
         self.released[direction] += 1
-        self.release_error_s[direction].append(err)
-        self.release_due[direction].append(due)
         if self._on_release is not None:
             self._on_release(direction, due, err)

@@ -16,7 +16,8 @@ from __future__ import annotations
 import os
 import threading
 import time
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 
 
 class RunClock:
@@ -31,12 +32,15 @@ class RunClock:
         return time.monotonic() + self.base
 
 
+RECENT = 1000  # ticks of lateness kept in memory (the full history goes to the trace file)
+
+
 @dataclass
 class TickStats:
-    """Lateness of every control tick and the overrun policy's counters."""
+    """The recent ticks' lateness and the overrun policy's counters (bounded memory)."""
 
-    lateness_us: list[float]
-    work_us: list[float]  # wake-up to end of the tick's work
+    lateness_us: deque[float] = field(default_factory=lambda: deque(maxlen=RECENT))
+    work_us: deque[float] = field(default_factory=lambda: deque(maxlen=RECENT))  # wake-up to end of work
     overruns: int = 0  # ticks whose work ended after the next tick's deadline
     skipped: int = 0  # deadlines dropped by the overrun policy (plant held, no control)
 
@@ -57,7 +61,7 @@ class Ticker:
         self.stop = stop or threading.Event()
         self.dt = dt
         self.spin_s = spin_s
-        self.stats = TickStats(lateness_us=[], work_us=[])
+        self.stats = TickStats()
         self._woke = 0.0
 
     def first_tick(self) -> int:
@@ -84,12 +88,14 @@ class Ticker:
         self.stats.lateness_us.append(late * 1e6)
         return late, missed
 
-    def done(self, k: int) -> None:
-        """Call when tick ``k``'s work is finished: counts an overrun if it spilled over."""
+    def done(self, k: int) -> float:
+        """Call when tick ``k``'s work is finished: counts an overrun if it spilled over; the work [us]."""
         t = self.clock.now()
-        self.stats.work_us.append((t - self._woke) * 1e6)
+        work = (t - self._woke) * 1e6
+        self.stats.work_us.append(work)
         if t > (k + 1) * self.dt:
             self.stats.overruns += 1
+        return work
 
 
 def drop_realtime() -> None:

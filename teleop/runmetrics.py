@@ -1,8 +1,8 @@
 """Turn the files a live run leaves behind into the same metrics as ``teleop sim``.
 
-Master and slave each write ``<role>_trace.npz`` (one row per executed tick,
-with its tick index k) and the channel writes ``channel_trace.npz`` (seq,
-arrival and applied delay of every packet). The two sides' rows are joined
+Master and slave each write ``<role>.ticks.trace`` (one row per executed
+tick, with its tick index k) and ``<role>.rx.trace``, and the channel writes
+``channel.<dir>.trace`` (seq, arrival and applied delay of every packet). The two sides' rows are joined
 on k, so every metric compares the two arms at the same instant, exactly as
 offline. Transport latency is joined on the sequence number: what a receiver
 measured minus what the channel applied is what Zenoh and the scheduler added.
@@ -15,15 +15,12 @@ from typing import Any
 
 import numpy as np
 
+from channel.process import load_channel_trace
 from common.config import Config
 from common.lockstep import SimResult, split_columns
 from common.metrics import compute
+from teleop.sideproc import load_side_trace
 from teleop.stats import summary
-
-
-def _load(path: Path) -> dict[str, np.ndarray]:
-    with np.load(path) as z:
-        return {k: z[k] for k in z.files}
 
 
 def transport_extra_us(rx_seq: np.ndarray, rx_delay: np.ndarray, ch_seq: np.ndarray, ch_delay: np.ndarray) -> dict:
@@ -35,7 +32,7 @@ def transport_extra_us(rx_seq: np.ndarray, rx_delay: np.ndarray, ch_seq: np.ndar
 
 def live_metrics(cfg: Config, out: Path, controller: str, seed: int, processes: dict[str, Any]) -> dict[str, Any]:
     """Tracking metrics of a finished live run, plus transport latency."""
-    m, s, ch = _load(out / "master_trace.npz"), _load(out / "slave_trace.npz"), _load(out / "channel_trace.npz")
+    m, s, ch = load_side_trace(out, "master"), load_side_trace(out, "slave"), load_channel_trace(out)
     common_k, im, is_ = np.intersect1d(m["k"], s["k"], return_indices=True)
     dt = cfg.sim.dt
     master_rows, slave_rows = m["rows"][im], s["rows"][is_]

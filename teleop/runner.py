@@ -305,8 +305,10 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     # Leftovers of an earlier run in the same folder must never be mistaken for this run's.
     for name in STALE:
-        for suffix in (".json", "_trace.npz", ".rrd", ".log"):
+        for suffix in (".json", ".status.json", ".rrd", ".log"):
             (out / f"{name}{suffix}").unlink(missing_ok=True)
+        for f in out.glob(f"{name}.*.trace"):
+            f.unlink()
     for f in ("run.json", "session.json", "recording.rrd"):
         (out / f).unlink(missing_ok=True)
     hub: subprocess.Popen | None = None
@@ -443,7 +445,8 @@ def _compose(cfg: Config, args: argparse.Namespace, out: Path, run_id: str, fail
         else:
             processes[name] = {"error": "no stats written (the process died before it could)"}
     metrics: dict[str, Any] = {}
-    if all((out / f).exists() for f in ("master_trace.npz", "slave_trace.npz", "channel_trace.npz")):
+    traces = ("master.ticks", "master.rx", "slave.ticks", "slave.rx", "channel.m2s", "channel.s2m")
+    if all((out / f"{t}.trace").exists() for t in traces):
         from teleop.runmetrics import live_metrics
 
         try:

@@ -4,9 +4,13 @@ Thin shell around the pure step function ``common.side.Side``: each tick it
 waits for its absolute deadline, reads the receiver's newest remote state,
 runs ``Side.control``, publishes the encoded state, integrates the plant,
 and enqueues one log row. Zenoh callbacks only feed the ``Receiver``.
-SIGINT / SIGTERM stop the loop; the process then writes
-``OUT/<role>.json`` (stats) and ``OUT/<role>_trace.npz`` (every tick),
-flushes Rerun, closes its session and exits 0.
+Every tick goes to ``OUT/<role>.ticks.trace`` and every valid received
+packet to ``OUT/<role>.rx.trace`` in batches of 200 (``teleop.tracefile``),
+and the status counters to ``OUT/<role>.status.json`` once a second, so a
+SIGKILL loses at most the last batch and memory does not grow with the run.
+SIGINT / SIGTERM stop the loop; the process then writes ``OUT/<role>.json``
+(stats, computed from the trace files), flushes Rerun, closes its session
+and exits 0.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from teleop.clock import RunClock, Ticker, drop_realtime, set_realtime
 from teleop.live_log import LiveLog, side_blueprint, view_points
 from teleop.procmain import serve
 from teleop.stats import summary, write_json
+from teleop.tracefile import IOThread, TraceWriter, read_trace, trace_path
 from teleop.zsession import add_zenoh_args, open_session, publisher, zenoh_config
 
 LINGER_S = 0.25  # after the last tick, keep receiving this long [s]
@@ -108,12 +113,12 @@ class SideProcess:
         self.clock: RunClock | None = None
         self.ticker: Ticker | None = None
         self.sync: dict[str, float] = {}
-        self.rows: list[tuple[float, ...]] = []
-        self.ks: list[int] = []
-        self.refs: list[tuple[float, float, float, float]] = []
         self.published = 0
         self.exit_code = 0
         out = args.out
+        self.io = IOThread()
+        self.trace = TraceWriter(trace_path(out, role, "ticks"), tick_columns(), io=self.io)
+        self.rx_trace = TraceWriter(trace_path(out, role, "rx"), ("seq", "delay_s"), io=self.io)
         rrd = None if args.no_rerun else out / f"{role}.rrd"
         self.log = LiveLog(role, self.run_id, rrd, None if args.no_rerun else args.rerun_url, mode="pump")
 
@@ -192,7 +197,7 @@ class SideProcess:
         k = ticker.first_tick()
         if k > 0:
             self.note(f"joined late: first tick {k} (t = {k * dt:.3f} s); the arm starts from q0 there", "WARN")
-        rows, ks, refs = self.rows, self.ks, self.refs
+        trace, rx_trace, rx_lock = self.trace, self.rx_trace, self.rx_lock
         vmax, emax = self.cfg.sim.max_joint_speed, self.cfg.sim.max_task_error
         arm = self.cfg.master.arm if self.role == "master" else self.cfg.slave.arm
         color = (40, 90, 220) if self.role == "master" else (230, 230, 230)
@@ -212,21 +217,26 @@ class SideProcess:
             pub.put(encode(tick.msg))
             self.published += 1
             side.advance()
-            rows.append(tick.log)
-            ks.append(k)
-            refs.append((*tick.xd, *tick.dxd))
             log.row("side", t, (*tick.log, *tick.xd, late * 1e6))
             if k % ARM_EVERY == 0:
                 q = tick.msg.q
                 log.strip(f"/arms/{self.role}", t, [[0.0, 0.0], list(elbow_position(arm, q)), list(tick.msg.x)], color)
             if k % STATUS_EVERY == 0:
-                status.put(json.dumps(self._status(t)))
+                doc = self._status(t)
+                status.put(json.dumps(doc))
+                self.io.submit(write_json, self.args.out / f"{self.role}.status.json", doc)  # what a SIGKILL leaves
+            if rx.delay_log:
+                with rx_lock:
+                    arrived, rx.delay_log = rx.delay_log, []
+                for seq_delay in arrived:
+                    rx_trace.append(seq_delay)
             why = side.divergence(tick.msg.x, tick.xd, vmax, emax)
+            work = ticker.done(k)
+            trace.append((k, *tick.log, *tick.xd, *tick.dxd, late * 1e6, work))
             if why is not None:
                 self.note(f"diverged: {why}; stopping the loop (the arm is no longer driven)", "ERROR")
                 self.exit_code = 3
                 break
-            ticker.done(k)
             log.pump(t)  # at most one Rerun send, in the slack before the next deadline
             k += 1
 
@@ -236,10 +246,10 @@ class SideProcess:
         with self.rx_lock:
             rx = self.rx.stats()
         return {
-            "name": self.role, "t": t, "published": self.published, "rx": rx,
+            "name": self.role, "t": t, "ticks": self.trace.records, "published": self.published, "rx": rx,
             "overruns": st.overruns, "skipped": st.skipped,
             "safe_state": self.side.watchdog.tripped, "safety": safety_stats(self.side),
-            "lateness_us_last_s": summary(st.lateness_us[-STATUS_EVERY:]),
+            "lateness_us_last_s": summary(st.lateness_us),  # the last RECENT (1000) ticks
         }  # fmt: skip
 
     def _declare_logging(self) -> None:
@@ -278,49 +288,70 @@ class SideProcess:
     # -------------------------------------------------------------- results
 
     def results(self) -> dict[str, Any]:
+        """Final stats: counters from memory, distributions from the trace files (flushed first)."""
         st = self.ticker.stats if self.ticker else None
         with self.rx_lock:
             rx = self.rx.stats()
-            delays = self.rx.delays
+            for seq_delay in self.rx.delay_log:  # what arrived after the last tick (the linger)
+                self.rx_trace.append(seq_delay)
+            self.rx.delay_log = []
+        self.trace.sync()
+        self.rx_trace.sync()
+        ticks = read_trace(self.trace.path)
         return {
             "name": self.role,
             "controller": self.args.controller,
             "run_id": self.run_id,
             **self.sync,
-            "ticks": len(self.ks),
+            "ticks": self.trace.records,
             "overruns": st.overruns if st else 0,
             "skipped": st.skipped if st else 0,
-            "lateness_us": summary(st.lateness_us if st else []),
-            "work_us": summary(st.work_us if st else []),
+            "lateness_us": summary(ticks["lateness_us"]),
+            "work_us": summary(ticks["work_us"]),
             "cpu_s": time.process_time(),
             "published": self.published,
             "packets": rx,
             "safety": safety_stats(self.side),
-            "one_way_delay_s": summary(delays),
+            "one_way_delay_s": summary(read_trace(self.rx_trace.path)["delay_s"]),
             "events": self.events,
             "exit_code": self.exit_code,
+            "io_errors": self.io.errors,
         }
 
     def close(self) -> None:
+        self.trace.close()
+        self.rx_trace.close()
         self.log.close()
 
     def save(self) -> None:
-        """Stats JSON and the full trace; called on every exit path."""
-        out = self.args.out
-        out.mkdir(parents=True, exist_ok=True)
-        write_json(out / f"{self.role}.json", self.results())
-        n = len(self.rows)
-        with self.rx_lock:
-            log = list(self.rx.delay_log)
-        np.savez(
-            out / f"{self.role}_trace.npz",
-            k=np.array(self.ks, dtype=np.int64),
-            rows=np.array(self.rows, dtype=float).reshape(n, sum(w for _, w in LOG_COLUMNS)),
-            refs=np.array(self.refs, dtype=float).reshape(n, 4),
-            rx_seq=np.array([s for s, _ in log], dtype=np.int64),
-            rx_delay=np.array([d for _, d in log], dtype=float),
-            lateness_us=np.array(self.ticker.stats.lateness_us if self.ticker else [], dtype=float),
-        )
+        """Stats JSON (the traces are already on disk but for their last batch); every exit path."""
+        write_json(self.args.out / f"{self.role}.json", self.results())
+
+
+def tick_columns() -> list[str]:
+    """Columns of ``<role>.ticks.trace``: k, LOG_COLUMNS (``q.0``, ``q.1``, ...), x_d, dx_d, timing [us]."""
+    cols = ["k"]
+    for name, w in LOG_COLUMNS:
+        cols += [name] if w == 1 else [f"{name}.{i}" for i in range(w)]
+    return [*cols, "xd.0", "xd.1", "dxd.0", "dxd.1", "lateness_us", "work_us"]
+
+
+def load_side_trace(out: Path, role: str) -> dict[str, np.ndarray]:
+    """A side's trace files as arrays: k (N,), rows (N, LOG width), refs (N, 4) [m, m/s],
+    lateness_us (N,), rx_seq (M,), rx_delay (M,) [s]."""
+    t = read_trace(trace_path(out, role, "ticks"))
+    cols = tick_columns()
+    a = np.column_stack([t[c] for c in cols]) if len(t["k"]) else np.empty((0, len(cols)))
+    width = sum(w for _, w in LOG_COLUMNS)
+    rx = read_trace(trace_path(out, role, "rx"))
+    return {
+        "k": a[:, 0].astype(np.int64),
+        "rows": a[:, 1 : 1 + width],
+        "refs": a[:, 1 + width : 5 + width],
+        "lateness_us": a[:, -2],
+        "rx_seq": rx["seq"].astype(np.int64),
+        "rx_delay": rx["delay_s"],
+    }
 
 
 def main(role: Role, argv: list[str] | None = None) -> int:

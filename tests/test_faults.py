@@ -11,9 +11,11 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from teleop.runner import free_port, wait_port
+from teleop.sideproc import load_side_trace
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -132,3 +134,13 @@ def test_a_killed_side_loses_at_most_the_last_batch_of_its_recording(tmp_path: P
     # overrun policy's skipped ticks leave holes of a few ms at most
     assert max(b - a for a, b in itertools.pairwise(times)) < 0.05
     assert times[0] < 0.01
+    # The killed side's trace files and status checkpoint: the same bound, no holes.
+    trace = load_side_trace(tmp_path, "slave")
+    k_last = int(trace["k"][-1])
+    lost_trace = (killed_at - t0) - k_last * 1e-3
+    print(f"killed side lost the last {lost_trace * 1e3:.0f} ms of its trace file")
+    assert 0.0 <= lost_trace < 0.3, lost_trace  # one batch of 200 ticks, plus the kill's own latency
+    assert trace["k"][0] == 0 and np.diff(trace["k"]).max() < 50 and len(trace["rx_seq"]) > 2000
+    status = json.loads((tmp_path / "slave.status.json").read_text())
+    assert k_last - 1100 <= status["ticks"] <= k_last + 1 and status["published"] == status["ticks"] + 1  # mid-tick
+    assert not (tmp_path / "slave.json").exists()  # a SIGKILL writes no final stats: the checkpoint is all

@@ -15,9 +15,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from channel.process import load_channel_trace
 from common.config import Config
 from common.lockstep import simulate
 from common.metrics import compute
+from teleop.sideproc import load_side_trace
 
 ROOT = Path(__file__).resolve().parents[1]
 TELEOP = [sys.executable, "-m", "teleop"]
@@ -63,7 +65,7 @@ def test_every_packet_is_accounted_for(live_run) -> None:
 
 def test_delays_the_slave_measured_follow_the_injected_law(live_run) -> None:
     out, _ = live_run
-    slave = np.load(out / "slave_trace.npz")
+    slave = load_side_trace(out, "slave")
     measured = slave["rx_delay"]
     assert len(measured) > 9000
     # A 500-sample KS test tolerates the sub-millisecond transport latency on top
@@ -71,7 +73,7 @@ def test_delays_the_slave_measured_follow_the_injected_law(live_run) -> None:
     sample = np.random.default_rng(0).choice(measured, 500, replace=False)
     assert stats.kstest(sample, LAW.cdf).pvalue > 0.01
     assert stats.kstest(sample + 0.01, LAW.cdf).pvalue < 1e-6
-    applied = np.load(out / "channel_trace.npz")["m2s_delay"]
+    applied = load_channel_trace(out)["m2s_delay"]
     assert stats.kstest(applied, LAW.cdf).pvalue > 0.01  # the channel's draws themselves, all of them
 
 

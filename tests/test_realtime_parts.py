@@ -59,14 +59,16 @@ def test_release_loop_publishes_in_due_order_on_time() -> None:
         d = delays[data]
         return [] if d is None else [(arrival + d, data)]
 
-    loop = ReleaseLoop(now, fate, lambda d, data: out.append((data, now())))
+    errs: list[float] = []
+    loop = ReleaseLoop(
+        now, fate, lambda d, data: out.append((data, now())), on_release=lambda d, due, e: errs.append(e)
+    )
     th = threading.Thread(target=_run_loop, args=(loop, 0.3))
     th.start()
     for p in (b"a", b"b", b"c", b"d"):
         loop.offer("m2s", p)
     th.join()
     assert [p for p, _ in out] == [b"b", b"c", b"a"]
-    errs = loop.release_error_s["m2s"]
     assert len(errs) == 3 and max(errs) < 0.005 and min(errs) >= 0.0
     assert loop.in_flight == 0 and loop.released["m2s"] == 3
 

@@ -1,0 +1,135 @@
+"""Append-only trace files: what a killed process loses is at most its last batch.
+
+A process writes each stream (a side's ticks, its received packets, the
+channel's per-packet fates) as fixed-width little-endian float64 records
+after a one-line JSON header naming the columns. Records are buffered in
+memory and handed to the OS every ``batch`` records, so a SIGKILL loses at
+most that many (the page cache outlives the process; no fsync is needed
+for that), and the process's memory stays bounded however long it runs.
+A reader ignores a trailing partial record.
+
+The writes themselves happen on an ``IOThread``: a write or a rename can
+block for a second when the disk is busy (ext4 commits the journal, with
+every dirty page, on a rename over an existing file), and a 1 kHz loop
+must never wait for that. The thread spends its time in system calls,
+which release the GIL.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import struct
+import threading
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+MAGIC = "teleop-trace-v1"
+
+
+class IOThread:
+    """Runs file operations in order on one daemon thread; ``sync`` waits for all submitted."""
+
+    def __init__(self) -> None:
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self.errors: list[str] = []
+        threading.Thread(target=self._serve, name="file-io", daemon=True).start()
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> None:
+        self._q.put((fn, args))
+
+    def sync(self, timeout: float = 30.0) -> bool:
+        done = threading.Event()
+        self._q.put((done.set, ()))
+        return done.wait(timeout)
+
+    def _serve(self) -> None:
+        while True:
+            fn, args = self._q.get()
+            try:
+                fn(*args)
+            except (OSError, ValueError) as err:  # a full disk is reported at the end, not a dead thread
+                self.errors.append(f"{getattr(fn, '__qualname__', fn)}: {err}")
+
+
+class TraceWriter:
+    """One stream of records with the given columns (each column one float64)."""
+
+    def __init__(self, path: Path, columns: Sequence[str], batch: int = 200, io: IOThread | None = None) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self.io = io
+        self.columns = tuple(columns)
+        self.batch = batch
+        self.records = 0
+        self.written = 0  # records handed to the OS
+        self._row = struct.Struct("<" + "d" * len(self.columns))
+        self._buf = bytearray()
+        self._pending = 0
+        self._f = path.open("wb")
+        header = json.dumps({"format": MAGIC, "columns": list(self.columns)})
+        self._f.write(header.encode() + b"\n")
+        self._f.flush()
+
+    def append(self, values: Sequence[float]) -> None:
+        """One record (as many values as columns); a full batch goes to the OS."""
+        self._buf += self._row.pack(*values)
+        self.records += 1
+        self._pending += 1
+        if self._pending >= self.batch:
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand the buffered records to the OS (on the IO thread if there is one)."""
+        if self._pending and not self._f.closed:
+            data = bytes(self._buf)
+            if self.io is None:
+                self._write(data)
+            else:
+                self.io.submit(self._write, data)
+            self.written += self._pending
+            self._buf.clear()
+            self._pending = 0
+
+    def _write(self, data: bytes) -> None:
+        self._f.write(data)
+        self._f.flush()
+
+    def sync(self) -> None:
+        """Flush and wait until the IO thread has written everything (before reading the file back)."""
+        self.flush()
+        if self.io is not None:
+            self.io.sync()
+
+    def close(self) -> None:
+        self.sync()
+        self._f.close()
+
+
+def read_trace(path: Path) -> dict[str, np.ndarray]:
+    """Column name -> read-only array (a view into a memory map) of every complete record.
+
+    Raises ValueError for a file that is not a trace (no or a foreign header).
+    """
+    with path.open("rb") as f:
+        head = f.readline()
+    try:
+        meta = json.loads(head)
+    except ValueError:
+        raise ValueError(f"{path}: not a teleop trace file (unreadable header)") from None
+    if not isinstance(meta, dict) or meta.get("format") != MAGIC:
+        raise ValueError(f"{path}: not a teleop trace file (header {head[:60]!r})")
+    columns = meta["columns"]
+    n = (path.stat().st_size - len(head)) // (8 * len(columns))
+    if n == 0:
+        return {c: np.empty(0) for c in columns}
+    a = np.memmap(path, dtype="<f8", mode="r", offset=len(head), shape=(n, len(columns)))
+    return {c: a[:, i] for i, c in enumerate(columns)}
+
+
+def trace_path(out: Path, name: str, stream: str) -> Path:
+    """``OUT/<name>.<stream>.trace``: where a process's stream lives."""
+    return out / f"{name}.{stream}.trace"

@@ -1,0 +1,67 @@
+"""Trace files: what is read back is what was appended, whole records only, foreign files refused."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from teleop.tracefile import IOThread, TraceWriter, read_trace
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("threaded", [False, True])
+def test_records_round_trip_in_batches(tmp_path: Path, threaded: bool) -> None:
+    io = IOThread() if threaded else None
+    w = TraceWriter(tmp_path / "a.trace", ("k", "x"), batch=10, io=io)
+    for k in range(25):
+        w.append((k, 0.5 * k))
+    if io is not None:
+        io.sync()
+    assert len(read_trace(w.path)["k"]) == 20  # two full batches are on disk, the third is buffered
+    w.close()
+    t = read_trace(w.path)
+    assert np.array_equal(t["k"], np.arange(25.0)) and np.array_equal(t["x"], 0.5 * np.arange(25))
+
+
+def test_a_partial_last_record_is_ignored_and_a_foreign_file_refused(tmp_path: Path) -> None:
+    w = TraceWriter(tmp_path / "a.trace", ("a", "b", "c"))
+    w.append((1.0, 2.0, 3.0))
+    w.close()
+    with w.path.open("ab") as f:
+        f.write(b"\x00" * 13)  # a record cut by a kill
+    assert read_trace(w.path)["c"].tolist() == [3.0]
+    (tmp_path / "b.trace").write_bytes(b'{"format": "other"}\n' + b"\x00" * 64)
+    with pytest.raises(ValueError, match="not a teleop trace"):
+        read_trace(tmp_path / "b.trace")
+    (tmp_path / "c.trace").write_bytes(b"\xff\xfe garbage")
+    with pytest.raises(ValueError, match="not a teleop trace"):
+        read_trace(tmp_path / "c.trace")
+
+
+def test_a_sigkilled_writer_loses_at_most_one_batch(tmp_path: Path) -> None:
+    path = tmp_path / "k.trace"
+    code = textwrap.dedent(f"""
+        import os, signal, sys, time
+        from pathlib import Path
+        from teleop.tracefile import IOThread, TraceWriter
+        w = TraceWriter(Path({str(path)!r}), ("k",), batch=100, io=IOThread())
+        for k in range(1050):
+            w.append((k,))
+        w.io.sync()
+        print("written", flush=True)
+        time.sleep(60)
+    """)
+    p = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "written"
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    k = read_trace(path)["k"]
+    assert k.tolist() == list(range(1000))  # the 50 records of the unfinished batch are the loss
