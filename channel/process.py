@@ -35,6 +35,7 @@ import zenoh
 from channel.scheduler import ReleaseLoop
 from common.channel import LinkParams
 from common.config import ConfigError, load, to_dict, update_link
+from common.ledger import CAUSES
 from common.linkmodel import LinkModel
 from common.lockstep import channel_rngs, delay_trace
 from common.metrics import delay_stats
@@ -49,8 +50,7 @@ from teleop.zsession import open_session, publisher, zenoh_config
 
 _SEQ = struct.Struct("<Q")
 DIRECTIONS = ("m2s", "s2m")
-# ``cause`` column of the fate traces: 0 delivered, else the index of the drop cause here.
-CAUSES = ("delivered", "before_origin", "loss", "queue_full")
+# ``cause`` column of the fate traces: 0 delivered, else the index of the drop cause in CAUSES.
 FATE_COLUMNS = ("seq", "arrival_s", "delay_s", "cause", "corrupted")
 
 

@@ -58,12 +58,13 @@ class Receiver:
             if sent > now + self.max_ahead:
                 self.rejected["from_future"] += 1
                 return False
-            self.delay_log.append((seq, now - sent))
             last = self.latest
-            if last is not None and seq <= last.seq:
+            if last is not None and seq <= last.seq:  # superseded: its payload is never looked at
+                self.delay_log.append((seq, now - sent))
                 self.rejected["duplicate" if seq == last.seq else "stale"] += 1
                 return False
             msg = decode(data)
+            self.delay_log.append((seq, now - sent))
         except CodecError as err:
             self.rejected[err.reason] += 1
             return False

@@ -1,0 +1,66 @@
+"""Malformed and hostile packets, each with the receiver reason it must be rejected for.
+
+Pure: randomness is an argument. ``teleop soak`` throws these at the live
+sides; the tests use them too. A well-formed packet forged with the right run
+id and a fresh sequence number is *not* here: no receiver can tell it from a
+genuine one, which is what Zenoh's authentication and ACL (``teleop secure``)
+are for.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+
+import numpy as np
+
+from common.codec import KIND_MASTER, KIND_SLAVE, SIZE, StateMsg, encode
+
+# Reasons a receiver reports for these packets (``stale``: a sequence number far in the past).
+REASONS = ("truncated", "oversized", "bad_magic", "bad_version", "bad_checksum", "bad_kind", "non_finite",
+           "foreign_run", "wrong_kind", "bad_seq", "from_future", "stale")  # fmt: skip
+
+
+def _recrc(b: bytes) -> bytes:
+    return b[:-4] + struct.pack("<I", zlib.crc32(b[:-4]))
+
+
+def craft(reason: str, rng: np.random.Generator, kind: int, tag: int, t: float, dt: float) -> bytes:
+    """One packet for a receiver of ``kind`` in run ``tag`` at run time ``t`` [s] that must be
+    rejected for ``reason`` (one of REASONS); its payload values are random."""
+    seq = round(t / dt)
+
+    def msg(k: int = kind, tg: int = tag, s: int = seq, ts: float = seq * dt) -> bytes:
+        v = rng.normal(0.0, 10.0, 14)
+        return encode(StateMsg(k, s, ts, *(tuple(v[i : i + 2]) for i in range(0, 14, 2)), tg))
+
+    good = msg()
+    if reason == "truncated":
+        return good[: int(rng.integers(0, SIZE))]
+    if reason == "oversized":
+        return good + rng.bytes(int(rng.integers(1, 2000)))
+    if reason == "bad_magic":
+        return _recrc(b"XX" + good[2:])
+    if reason == "bad_version":
+        return _recrc(good[:2] + bytes([int(rng.integers(2, 256))]) + good[3:])
+    if reason == "bad_checksum":
+        i = int(rng.integers(3, SIZE))  # past magic and version, which are checked first
+        return good[:i] + bytes([good[i] ^ (1 << int(rng.integers(0, 8)))]) + good[i + 1 :]
+    if reason == "bad_kind":
+        return _recrc(good[:3] + bytes([int(rng.integers(3, 256))]) + good[4:])
+    if reason == "non_finite":
+        i = 24 + 8 * int(rng.integers(0, 14))
+        return _recrc(good[:i] + struct.pack("<d", [np.nan, np.inf, -np.inf][int(rng.integers(0, 3))]) + good[i + 8 :])
+    if reason == "foreign_run":
+        return msg(tg=tag ^ int(rng.integers(1, 1 << 32)))  # any other run's tag
+    if reason == "wrong_kind":
+        return msg(k=KIND_SLAVE if kind == KIND_MASTER else KIND_MASTER)
+    if reason == "bad_seq":
+        return msg(s=seq + int(rng.integers(10, 1 << 40)))  # the send time does not match the seq
+    if reason == "from_future":
+        s = seq + int(rng.integers(2_000, 10_000_000))  # 2 s to ~3 h ahead
+        return msg(s=s, ts=s * dt)
+    if reason == "stale":
+        s = int(rng.integers(0, max(1, seq - 10_000)))  # at least 10 s in the past
+        return msg(s=s, ts=s * dt)
+    raise ValueError(f"unknown reason {reason!r}; expected one of {', '.join(REASONS)}")

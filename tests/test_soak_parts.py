@@ -1,0 +1,103 @@
+"""The soak's pure parts: profiles, schedule, the per-packet ledger, hostile packets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.codec import KIND_MASTER, StateMsg, encode, run_tag
+from common.config import ConfigError, load
+from common.hostile import REASONS, craft
+from common.ledger import classify
+from common.receiver import Receiver
+from common.soak import load_profile, profile_from_toml, schedule
+
+CFG = load(None)
+BASE = {"m2s": CFG.channel.m2s, "s2m": CFG.channel.s2m}
+
+
+def test_the_default_profile_covers_every_feature_and_fault() -> None:
+    p = load_profile(None, BASE)
+    assert p.cycle_s == 60.0
+    links = [ph.link["m2s"] for ph in p.phases]
+    models = {lk.delay.model for lk in links}
+    assert {"normal", "ou", "paretonormal"} <= models
+    assert any(lk.loss_model == "gilbert_elliott" for lk in links)
+    assert any(lk.duplicate and lk.corrupt and lk.order == "fifo" and lk.rate for lk in links)
+    assert any(r.key == "delay.mean" and r.end == 0.5 for ph in p.phases for r in ph.ramps)
+    faults = {(f.kind, f.target) for ph in p.phases for f in ph.faults}
+    assert faults == {("kill", "channel"), ("kill", "slave"), ("hostile", "slave"), ("hostile", "master")}
+
+
+def test_the_schedule_cycles_ramps_and_places_faults() -> None:
+    p = load_profile(None, BASE)
+    slots, actions = schedule(p, 130.0)
+    assert [s.phase.name for s in slots[:9]] == [s.phase.name for s in slots[9:18]]
+    assert slots[-1].t1 == 130.0 and slots[-1].t1 - slots[-1].t0 == 2.0  # the ramp phase, cut short
+    ramp = [a.link["m2s"]["delay"]["mean"] for a in actions if a.kind == "link" and a.slot == 1]
+    assert ramp[0] == pytest.approx(0.1) and ramp[-1] < 0.5 and np.all(np.diff(ramp) > 0)
+    kills = [(a.t, a.kind, a.target) for a in actions if a.kind in ("kill", "restart")]
+    assert kills[:4] == [(42.0, "kill", "channel"), (43.0, "restart", "channel"),
+                         (50.0, "kill", "slave"), (51.0, "restart", "slave")]  # fmt: skip
+    assert [a.t for a in actions] == sorted(a.t for a in actions)
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ("[[phase]]\nduration_s = 1\nboth = { loss = 2.0 }", "phase[0].m2s.loss"),
+        ("[[phase]]\nduration_s = 1\nm2s = { delay = { modle = 'x' } }", "phase[0].m2s.delay.modle"),
+        ("[[phase]]\nduration_s = -1", "phase[0].duration_s"),
+        ("[[phase]]\nduration_s = 4\nfault = [{ kind = 'kill', target = 'router', at_s = 1 }]", "fault[0].target"),
+        ("[[phase]]\nduration_s = 4\nfault = [{ kind = 'kill', target = 'slave', at_s = 3.5 }]", "fault[0]: ends"),
+        ("[[phase]]\nduration_s = 4\nramp = [{ key = 'delay.mean', start = 0.1, end = -1 }]", "ramp[0]"),
+        ("[bounds]\nlateness_p99_us = 0\n[[phase]]\nduration_s = 1", "bounds.lateness_p99_us"),
+        ("name = 'x'", "at least one [[phase]]"),
+        ("[[phase]\n", "not valid TOML"),
+    ],
+)
+def test_a_bad_profile_is_refused_naming_the_key(text: str, key: str) -> None:
+    with pytest.raises(ConfigError, match=key.replace("[", r"\[").replace("]", r"\]")):
+        profile_from_toml(text, BASE)
+
+
+def _fates(seq, arrival, delay, cause, corrupted=None) -> dict:
+    flags = np.zeros(len(seq)) if corrupted is None else np.array(corrupted, float)
+    cols = {"seq": seq, "arrival_s": arrival, "delay_s": delay, "cause": cause}
+    return {k: np.array(v, float) for k, v in cols.items()} | {"corrupted": flags}
+
+
+def test_the_ledger_puts_every_packet_in_one_category() -> None:
+    dt = 0.001
+    sent = [np.arange(0, 10)]
+    fates = [_fates([0, 1, 2, 3, 4, 9], [0.0, 0.001, 0.002, 0.003, 0.004, 0.009], [0.1, np.nan, 0.1, 0.1, 0.1, 0.1],
+                    [0, 2, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0])]  # fmt: skip
+    arrived = [np.array([0, 4])]
+    # 3: delivered but never arrived, its release (0.103 s) inside a fault window; 5..8: never reached the
+    # channel, sent at 5..8 ms: 5 and 6 inside the window, 7 and 8 not; 9: due after the end
+    out = classify(sent, fates, arrived, [(0.005, 0.0065, "channel killed"), (0.1, 0.11, "slave killed")], dt, 0.105)
+    assert out["published"] == 10 and out["arrived"] == 2
+    assert out["dropped"] == {"loss": 1} and out["corrupted"] == 1 and out["due_after_end"] == 1
+    assert out["lost_in_fault"] == {"channel killed": 2, "slave killed": 1}
+    assert out["unaccounted"] == 2 and [e["seq"] for e in out["unaccounted_examples"]] == [7, 8]
+    total = out["arrived"] + sum(out["dropped"].values()) + out["corrupted"] + out["due_after_end"]
+    assert total + sum(out["lost_in_fault"].values()) + out["unaccounted"] == out["published"]
+
+
+def test_the_ledger_counts_what_only_the_channel_saw_as_published() -> None:
+    # a killed sender's last batch never reached its trace, but the channel logged and delivered it
+    out = classify([np.arange(5)], [_fates([5, 6], [0.005, 0.006], [0.1, 0.1], [0, 0])], [np.arange(7)], [], 1e-3, 1)
+    assert out["published"] == 7 and out["arrived"] == 7 and out["unaccounted"] == 0
+
+
+@pytest.mark.parametrize("reason", REASONS)
+def test_each_hostile_packet_is_rejected_for_its_reason(reason: str) -> None:
+    rng = np.random.default_rng(0)
+    tag = run_tag("soak")
+    for _ in range(50):
+        rx = Receiver(KIND_MASTER, tag, 1e-3)
+        z = (0.0, 0.0)
+        assert rx.offer(encode(StateMsg(KIND_MASTER, 20_000, 20.0, z, z, z, z, z, z, z, tag)), 20.1)
+        assert not rx.offer(craft(reason, rng, KIND_MASTER, tag, 20.2, 1e-3), 20.2)
+        assert rx.rejected == {reason: 1}, reason
+        assert rx.latest.seq == 20_000
