@@ -158,8 +158,9 @@ class ChannelProcess:
                 raise ConfigError(f"expected a JSON object with keys among {list(DIRECTIONS)}")
             new = {d: update_link(self.dirs[d].params, changes[d], f"channel.{d}") for d in changes}
             for d, params in new.items():
+                diff = _changed(to_dict(self.dirs[d].params), to_dict(params))
                 self.dirs[d].set_params(params)
-                self.note(f"link {d} changed: {json.dumps(changes[d], sort_keys=True)}")
+                self.note(f"link {d}: " + (", ".join(f"{k} = {v!r}" for k, v in diff.items()) or "unchanged"))
             reply: dict[str, Any] = {d: to_dict(self.dirs[d].params) for d in DIRECTIONS}
         except (ValueError, ConfigError) as err:  # JSON errors are ValueErrors too
             reply = {"error": str(err)}
@@ -346,6 +347,17 @@ class ChannelProcess:
     def save(self) -> None:
         """Stats JSON (the traces are already on disk but for their last batch); every exit path."""
         write_json(self.args.out / "channel.json", self.results())
+
+
+def _changed(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Dotted keys whose value differs between two TOML-shaped dicts, with the new value."""
+    out: dict[str, Any] = {}
+    for k, v in new.items():
+        if isinstance(v, dict):
+            out |= _changed(old.get(k, {}), v, f"{prefix}{k}.")
+        elif old.get(k) != v:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def load_channel_trace(out: Path) -> dict[str, np.ndarray]:

@@ -44,21 +44,28 @@ class Bounds:
 
     lateness_p99_us / overrun_fraction: each live side's loop, every phase
     (a killed side is exempt in its own fault phase); release_error_p99_us:
-    the channel's, outside its own kill phases; slave_impedance_rmse_m: outside
+    the channel's, outside its own kill phases, over the packets at the head
+    of a burst (one queued behind another due at the same instant, as FIFO
+    order, a rate limit or a duplicate make them, is released after it: that
+    serialization is reported, not judged). The defaults are the real-time
+    targets of ``teleop run`` (README); slave_impedance_rmse_m: outside
     fault phases and ``recovery_s`` after them; rss_growth_mb: per process
     instance, from ``warmup_s`` after its start to its end (instances that live
-    less than ``warmup_s + 10`` s are not judged); watchdog_recovery_s: a fault's
-    watchdog trip must recover within this long after the fault ends.
+    less than ``warmup_s + 10`` s are not judged); restart_s: a restarted
+    process must be working (ticking, forwarding) within this long of its
+    restart; watchdog_recovery_s: the other sides' watchdogs must have
+    recovered within this long of that.
     """
 
-    lateness_p99_us: float = 1000.0
-    overrun_fraction: float = 0.005
-    release_error_p99_us: float = 2000.0
+    lateness_p99_us: float = 200.0
+    overrun_fraction: float = 0.001
+    release_error_p99_us: float = 500.0
     slave_impedance_rmse_m: float = 0.005
     rss_growth_mb: float = 50.0
     warmup_s: float = 20.0
     recovery_s: float = 2.0
     watchdog_recovery_s: float = 3.0
+    restart_s: float = 10.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

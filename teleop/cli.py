@@ -95,6 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
     from teleop import runner
 
     runner.add_parser(sub)
+    from teleop import soak
+
+    soak.add_parser(sub)
     from teleop import router
 
     router.add_parser(sub)
@@ -181,6 +184,10 @@ def main(argv: list[str] | None = None) -> int:
         from teleop import runner
 
         return runner.main(cfg, args)
+    if args.command == "soak":
+        from teleop import soak
+
+        return soak.main(cfg, args)
     if args.command == "bench":
         from teleop import bench
 

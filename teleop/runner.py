@@ -337,27 +337,58 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
             _kill_group(hub)
 
 
+class Launch:
+    """How to start each child of one run (also used by ``teleop soak`` to restart one)."""
+
+    def __init__(self, args: argparse.Namespace, run_id: str, mode: str, grpc_url: str | None) -> None:
+        self.args = args
+        self.run_id = run_id
+        zport = args.zenoh_port or free_port()
+        self.port = zport
+        self.secure: Path | None = getattr(args, "secure", None)
+        self.endpoint = f"tls/localhost:{zport}" if self.secure else f"tcp/127.0.0.1:{zport}"
+        common = ["--run-id", run_id, "--duration", str(args.duration), "--no-multicast-scouting"]
+        if args.config is not None:
+            common += ["--config", str(args.config)]
+        if mode == "off":
+            common += ["--no-rerun"]
+        elif grpc_url:
+            common += ["--rerun-url", grpc_url]
+        self.common = common
+
+    def zconf(self, name: str) -> list[str]:
+        """Each process's Zenoh config: its own identity in a secured run, else the shared file, if any."""
+        if self.secure:
+            return ["--zenoh-config", str(self.secure / f"{name}.json5")]
+        zc = getattr(self.args, "zenoh_config", None)
+        return ["--zenoh-config", str(zc)] if zc is not None else []
+
+    def watcher_config(self) -> Path | None:
+        """The Zenoh config of a supervisor's own client session."""
+        return self.secure / "operator.json5" if self.secure else getattr(self.args, "zenoh_config", None)
+
+    def argv(self, name: str, out: Path, *extra: str) -> list[str]:
+        args = self.args
+        py = [sys.executable, "-m"]
+        if name == "channel":
+            own = ["--listen", self.endpoint, "--mode", "router", "--seed", str(args.seed)]
+            if args.rt_priority is not None:
+                own += ["--rt-priority", str(args.rt_priority)]
+        else:
+            own = ["--connect", self.endpoint, "--mode", "client", "--controller", args.controller]
+            if args.rt_priority is not None:
+                # A spinning SCHED_FIFO loop would starve the other two processes on 2 cores.
+                own += ["--rt-priority", str(args.rt_priority), "--spin-us", "0"]
+            if getattr(args, "pin", False):
+                own += ["--cpu", "0" if name == "master" else "1"]
+        return [*py, name, *own, *self.common, "--out", str(out), *self.zconf(name), *extra]
+
+
 def _run_children(cfg: Config, args: argparse.Namespace, out: Path, run_id: str, mode: str,
                   grpc_url: str | None) -> tuple[int, str | None, bool]:  # fmt: skip
     """Start, supervise and stop the three children; write run.json: (exit code, failure, interrupted)."""
-    zport = args.zenoh_port or free_port()
-    secure: Path | None = args.secure
-    endpoint = f"tls/localhost:{zport}" if secure else f"tcp/127.0.0.1:{zport}"
-    common = ["--run-id", run_id, "--duration", str(args.duration), "--out", str(out), "--no-multicast-scouting"]
-    if args.config is not None:
-        common += ["--config", str(args.config)]
-
-    def zconf(name: str) -> list[str]:
-        """Each process's Zenoh config: its own identity in a secured run, else the shared file, if any."""
-        if secure:
-            return ["--zenoh-config", str(secure / f"{name}.json5")]
-        return ["--zenoh-config", str(args.zenoh_config)] if args.zenoh_config is not None else []
-
-    if mode == "off":
-        common += ["--no-rerun"]
-    elif grpc_url:
-        common += ["--rerun-url", grpc_url]
-    py = [sys.executable, "-m"]
+    launch = Launch(args, run_id, mode, grpc_url)
+    endpoint = launch.endpoint
     children: list[Child] = []
     t_start = time.monotonic()
     failure: str | None = None
@@ -368,28 +399,17 @@ def _run_children(cfg: Config, args: argparse.Namespace, out: Path, run_id: str,
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        ch_args = ["channel", "--listen", endpoint, "--mode", "router", "--seed", str(args.seed)]
-        if args.rt_priority is not None:
-            ch_args += ["--rt-priority", str(args.rt_priority)]
-        ch = Child("channel", [*py, *ch_args, *common, *zconf("channel")], out)
+        ch = Child("channel", launch.argv("channel", out), out)
         children.append(ch)
-        if not wait_port(zport, 30.0, ch.proc):
+        if not wait_port(launch.port, 30.0, ch.proc):
             failure = f"channel did not listen on {endpoint} ({ch.describe_exit()}); see {ch.log_path}"
         else:
-            side = ["--connect", endpoint, "--mode", "client", "--controller", args.controller]
-            for i, name in enumerate(("slave", "master")):
-                extra = []
-                if args.rt_priority is not None:
-                    # A spinning SCHED_FIFO loop would starve the other two processes on 2 cores.
-                    extra += ["--rt-priority", str(args.rt_priority), "--spin-us", "0"]
-                if args.pin:
-                    extra += ["--cpu", str(1 - i)]
-                children.append(Child(name, [*py, name, *side, *extra, *common, *zconf(name)], out))
+            for name in ("slave", "master"):
+                children.append(Child(name, launch.argv(name, out), out))
             pids = {c.name: c.proc.pid for c in children} | {"supervisor": os.getpid()}
             write_json(out / "session.json", {"run_id": run_id, "zenoh_endpoint": endpoint, "pids": pids})
-            watcher = secure / "operator.json5" if secure else args.zenoh_config
-            t0, failure = _wait_connected(endpoint, run_id, watcher, args.connect_timeout, children,
-                                          interrupted)  # fmt: skip
+            t0, failure = _wait_connected(endpoint, run_id, launch.watcher_config(), args.connect_timeout,
+                                          children, interrupted)  # fmt: skip
             if t0 is not None:
                 rt = f"SCHED_FIFO {args.rt_priority}" if args.rt_priority is not None else "no real-time priority"
                 print(f"teleop run: {run_id}: channel, slave and master connected at {endpoint} ({rt}); "
@@ -512,7 +532,8 @@ def accounting(processes: dict[str, Any]) -> dict[str, Any]:
 
 
 def _merge_recordings(out: Path, mode: str, arg: str | None) -> Path | None:
-    parts = [out / f"{n}.rrd" for n in ("master", "slave", "channel") if (out / f"{n}.rrd").exists()]
+    parts = [out / f"{n}.rrd" for n in ("master", "slave", "channel", "soak") if (out / f"{n}.rrd").exists()]
+    parts += sorted(out.glob("restarts/*/*.rrd"))  # instances a soak restarted
     if not parts:
         return None
     target = Path(arg) if mode == "save" and arg else out / "recording.rrd"

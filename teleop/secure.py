@@ -25,6 +25,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from teleop.zsession import DEFAULT_RETRY
+
 NAMES = ("channel", "master", "slave", "operator")
 ALL_MESSAGES = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
                 "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]  # fmt: skip
@@ -125,6 +127,8 @@ def generate(out: Path, hosts: list[str], days: int = 30) -> dict[str, Path]:
             tls.update(connect_certificate=str(out / f"{n}.pem"), connect_private_key=str(out / f"{n}.key"),
                        enable_mtls=True)  # fmt: skip
         conf["transport"]["link"] = {"tls": tls}
+        if n != "channel":
+            conf["connect"] = {"retry": DEFAULT_RETRY}
         p = out / f"{n}.json5"
         p.write_text(json.dumps(conf, indent=2) + "\n")
         p.chmod(0o600)

@@ -20,6 +20,9 @@ import zenoh
 # default) is too slow for a teleoperator, so default to 1 s unless a config
 # file says otherwise.
 DEFAULT_LEASE_MS = 1000
+# A client whose router died retries every 1, 2, 4, 4 ... s by Zenoh's default, so a
+# channel back after 2.1 s is only found at 3 s, or at 7 s; retry every 250-500 ms.
+DEFAULT_RETRY = {"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 1.5}
 
 
 def add_zenoh_args(p: argparse.ArgumentParser, default_mode: str) -> None:
@@ -70,6 +73,7 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
     else:
         cfg = zenoh.Config()
         cfg.insert_json5("transport/link/tx/lease", str(DEFAULT_LEASE_MS))
+        cfg.insert_json5("connect/retry", json.dumps(DEFAULT_RETRY))
     cfg.insert_json5("mode", json.dumps(args.mode))
     if args.connect:
         cfg.insert_json5("connect/endpoints", json.dumps(args.connect))

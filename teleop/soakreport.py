@@ -1,0 +1,393 @@
+"""Judge a finished soak from the files its processes left: a per-phase table and the verdict.
+
+Everything is computed from the trace files of every process instance (a
+killed one included: it lost at most its last batch), joined on the run's
+clock, so the figures do not depend on what the supervisor happened to see
+live. Invariants (bounds from the profile, ``common.soak.Bounds``):
+
+- no process died that should have lived, and each killed one came back;
+- each live side's loop on time in every phase: tick lateness p99 and the
+  fraction of overruns (work that spilled past the next deadline) within
+  bounds; a killed side is exempt in its own kill phase;
+- the channel's release error p99 within bounds outside its kill phases;
+- slave impedance RMSE within bounds outside kill phases (and ``recovery_s``
+  after the killed process came back);
+- every watchdog trip recovered within ``watchdog_recovery_s`` of its fault's end;
+- every sequence number accounted for (``common.ledger``): no ``unaccounted``;
+- every hostile packet rejected, counted under its own reason;
+- RSS growth of every process instance within bounds after its warm-up.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from common.hostile import REASONS
+from common.ledger import CAUSES, classify
+from common.lockstep import split_columns
+from common.metrics import impedance_error
+from common.soak import Slot, link_summary
+from teleop.sideproc import load_side_trace
+from teleop.stats import summary
+from teleop.tracefile import read_trace, trace_path
+
+if TYPE_CHECKING:
+    from teleop.soak import Instance, Soak
+
+# Reasons that genuine traffic (even corrupted by the channel) can also produce: a lower bound only.
+NATURAL = ("bad_magic", "bad_version", "bad_checksum", "stale", "duplicate")
+BURST_GAP_S = 200e-6  # a packet due within this of the one before it is released behind it [s]
+RECORD_LOSS_S = 0.3  # a killed process's last trace batch (200 records at 1 kHz), with margin [s]
+
+
+def _rms(e: np.ndarray) -> float | None:
+    return float(np.sqrt(np.mean(np.sum(e * e, axis=1)))) if len(e) else None
+
+
+def _stats(inst: Instance) -> dict[str, Any]:
+    """Final stats, or the last 1 Hz checkpoint of a killed instance."""
+    for f in (f"{inst.name}.json", f"{inst.name}.status.json"):
+        p = inst.out / f
+        if p.exists():
+            try:
+                return json.loads(p.read_text()) | {"_final": f == f"{inst.name}.json"}
+            except ValueError:
+                pass
+    return {"_final": False}
+
+
+class Sides:
+    """Both sides' ticks over all their instances: k, timing, and the log rows."""
+
+    def __init__(self, soak: Soak) -> None:
+        self.dt = soak.cfg.sim.dt
+        self.by: dict[str, list[tuple[Instance, dict[str, np.ndarray]]]] = {"master": [], "slave": []}
+        for inst in soak.instances:
+            if inst.name in self.by and trace_path(inst.out, inst.name, "ticks").exists():
+                tr = load_side_trace(inst.out, inst.name)
+                ticks = read_trace(trace_path(inst.out, inst.name, "ticks"))
+                tr["work_us"] = np.asarray(ticks["work_us"])
+                tr["safe"] = np.asarray(ticks["safe"])
+                self.by[inst.name].append((inst, tr))
+
+    def window(self, role: str, t0: float, t1: float) -> list[tuple[Instance, dict[str, np.ndarray], np.ndarray]]:
+        out = []
+        for inst, tr in self.by[role]:
+            t = tr["k"] * self.dt
+            m = (t >= t0) & (t < t1)
+            if m.any():
+                out.append((inst, tr, m))
+        return out
+
+
+def _side_row(sides: Sides, role: str, slot: Slot, dt: float) -> dict[str, Any]:
+    parts = sides.window(role, slot.t0, slot.t1)
+    late = np.concatenate([tr["lateness_us"][m] for _, tr, m in parts]) if parts else np.empty(0)
+    work = np.concatenate([tr["work_us"][m] for _, tr, m in parts]) if parts else np.empty(0)
+    over = int(np.sum(late + work > dt * 1e6))
+    trips, safe_end, skipped = 0, False, 0
+    for _, tr, m in parts:
+        s = tr["safe"][m] > 0.5
+        trips += int(np.sum(s[1:] & ~s[:-1]) + (1 if s[0] else 0))
+        safe_end = bool(s[-1])
+        skipped += int(np.sum(np.maximum(np.diff(tr["k"][m]) - 1, 0)))
+    return {
+        "ticks": len(late),
+        "ticks_due": round((slot.t1 - slot.t0) / dt),
+        "lateness_us": summary(late),
+        "overruns": over,
+        "overrun_fraction": over / max(1, len(late)),
+        "skipped": skipped,
+        "watchdog_trips": trips,
+        "safe_at_end": safe_end,
+    }
+
+
+def _impedance(cfg: Any, sides: Sides, t0: float, t1: float) -> float | None:
+    """Slave impedance RMSE [m] over [t0, t1): each instance's stretch on its own, pooled."""
+    if t1 <= t0:
+        return None
+    errs = []
+    for _, tr, m in sides.window("slave", t0, t1):
+        side = split_columns(tr["rows"][m])
+        refs = tr["refs"][m]
+        errs.append(impedance_error(cfg, side, refs[:, :2], refs[:, 2:], tr["k"][m] * cfg.sim.dt))
+    return _rms(np.concatenate(errs)) if errs else None
+
+
+def _channel(soak: Soak) -> dict[str, list[tuple[Instance, dict[str, np.ndarray], dict[str, np.ndarray]]]]:
+    out: dict[str, list] = {"m2s": [], "s2m": []}
+    for inst in soak.instances:
+        if inst.name != "channel":
+            continue
+        for d in out:
+            f, r = trace_path(inst.out, "channel", d), trace_path(inst.out, "channel", f"release_{d}")
+            if f.exists() and r.exists():
+                out[d].append((inst, {k: np.asarray(v) for k, v in read_trace(f).items()},
+                               {k: np.asarray(v) for k, v in read_trace(r).items()}))  # fmt: skip
+    return out
+
+
+def _channel_row(ch: dict[str, list], slot: Slot) -> dict[str, Any]:
+    row: dict[str, Any] = {}
+    errs, heads = [], []
+    for d, parts in ch.items():
+        n_in, dropped, corrupted, delays = 0, {}, 0, []
+        for _, f, r in parts:
+            m = (f["arrival_s"] >= slot.t0) & (f["arrival_s"] < slot.t1)
+            n_in += int(m.sum())
+            for i, c in enumerate(CAUSES[1:], start=1):
+                k = int(np.sum(m & (f["cause"] == i)))
+                if k:
+                    dropped[c] = dropped.get(c, 0) + k
+            ok = m & (f["cause"] == 0)
+            corrupted += int(np.sum(ok & (f["corrupted"] > 0)))
+            delays.append(f["delay_s"][ok])
+            rm = (r["due_s"] >= slot.t0) & (r["due_s"] < slot.t1)
+            errs.append(r["error_s"][rm])
+            heads.append(r["error_s"][rm & _burst_heads(r["due_s"])])
+        dl = np.concatenate(delays) if delays else np.empty(0)
+        row[d] = {"in": n_in, "dropped": dropped, "corrupted": corrupted, "delay_s": summary(dl)}
+    row["release_error_us"] = summary(np.concatenate(errs) * 1e6 if errs else [])
+    row["release_error_burst_heads_us"] = summary(np.concatenate(heads) * 1e6 if heads else [])
+    return row
+
+
+def _burst_heads(due: np.ndarray) -> np.ndarray:
+    """Packets not queued behind another: due more than BURST_GAP_S after the previous one."""
+    return np.concatenate([[True], np.diff(due) > BURST_GAP_S]) if len(due) else np.zeros(0, bool)
+
+
+def _recovered(soak: Soak, sides: Sides, ch: dict[str, list], name: str, n: int) -> float | None:
+    """When instance ``n`` of ``name`` first did its work (first tick / first packet) [s]."""
+    if name == "channel":
+        ts = [f["arrival_s"][np.isfinite(f["arrival_s"])] for parts in ch.values() for i, f, _ in parts if i.n == n]
+        ts = [t for t in ts if len(t)]
+        return float(min(t.min() for t in ts)) if ts else None
+    for inst, tr in sides.by[name]:
+        if inst.n == n and len(tr["k"]):
+            return float(tr["k"][0] * sides.dt)
+    return None
+
+
+def judge(soak: Soak, slots: list[Slot], interrupted: bool) -> dict[str, Any]:
+    cfg, b, dt = soak.cfg, soak.profile.bounds, soak.cfg.sim.dt
+    end = soak.args.duration
+    sides, ch = Sides(soak), _channel(soak)
+    violations: list[str] = []
+    if soak.failure:
+        violations.append(soak.failure)
+    # Kills, their windows and recoveries
+    kills = []
+    for inst in soak.instances:
+        if inst.killed_t is None:
+            continue
+        back = _recovered(soak, sides, ch, inst.name, inst.n + 1)
+        restarted = next((i.started_t for i in soak.instances if i.name == inst.name and i.n == inst.n + 1), None)
+        if back is None and inst.killed_t < end - 5.0:
+            violations.append(f"{inst.name} killed at t = {inst.killed_t:.2f} s never came back")
+        elif back is not None and restarted is not None and back - restarted > b.restart_s:
+            violations.append(f"{inst.name} restarted at t = {restarted:.2f} s took {back - restarted:.1f} s to work")
+        kills.append({"name": inst.name, "killed_t": inst.killed_t, "restarted_t": restarted, "recovered_t": back,
+                      "outage_s": None if back is None else back - inst.killed_t})  # fmt: skip
+    windows = [(k["killed_t"] - RECORD_LOSS_S, (k["recovered_t"] or end) + 0.1, f"{k['name']} killed") for k in kills]
+    phases = []
+    for s in slots:
+        killed_here = {f.target for f in s.phase.faults if f.kind == "kill" and s.t0 + f.end_s <= s.t1}
+        row: dict[str, Any] = {"index": s.index, "name": s.phase.name, "t0": s.t0, "t1": s.t1,
+                               "link_m2s": link_summary({d: _linkdict(s.phase.link[d]) for d in ("m2s", "s2m")}),
+                               "faults": [f"{f.kind} {f.target}" for f in s.phase.faults]}  # fmt: skip
+        v: list[str] = []
+        for role in ("master", "slave"):
+            r = _side_row(sides, role, s, dt)
+            r["exempt"] = role in killed_here
+            row[role] = r
+            p99 = r["lateness_us"]["p99"]
+            if not r["exempt"] and r["ticks"]:
+                if p99 is not None and p99 > b.lateness_p99_us:
+                    v.append(f"{role} lateness p99 {p99:.0f} us > {b.lateness_p99_us:g}")
+                if r["overrun_fraction"] > b.overrun_fraction:
+                    v.append(f"{role} overruns {r['overrun_fraction']:.2%} > {b.overrun_fraction:.2%}")
+            if not r["exempt"] and r["ticks"] < 0.5 * r["ticks_due"]:
+                v.append(f"{role} ran only {r['ticks']} of {r['ticks_due']} ticks")
+            if r["safe_at_end"]:
+                # excused only while a killed process is not back yet, or only just back
+                backs = [k["recovered_t"] or end for k in kills if k["killed_t"] < s.t1]
+                if not backs or s.t1 - max(backs) > b.watchdog_recovery_s:
+                    v.append(f"{role} still in its safe state at the end of the phase")
+        c = _channel_row(ch, s)
+        row["channel"] = c
+        rel = c["release_error_burst_heads_us"]["p99"]
+        if "channel" not in killed_here and rel is not None and rel > b.release_error_p99_us:
+            v.append(f"channel release error p99 (burst heads) {rel:.0f} us > {b.release_error_p99_us:g}")
+        # tracking: not in kill phases, nor until recovery_s after a killed process came back
+        t_from = s.t0
+        for k in kills:
+            if k["killed_t"] < s.t0 and k["recovered_t"] is not None:
+                t_from = max(t_from, k["recovered_t"] + b.recovery_s)
+        imp = None if killed_here else _impedance(cfg, sides, t_from, s.t1)
+        row["slave_impedance_rmse_m"] = imp
+        row["tracking_judged_from_t"] = None if killed_here else t_from
+        if imp is not None and imp > b.slave_impedance_rmse_m:
+            v.append(f"slave impedance RMSE {imp * 1e3:.2f} mm > {b.slave_impedance_rmse_m * 1e3:g} mm")
+        row["machine"] = _machine(soak, s)
+        row["hostile_sent"] = {h["target"]: sum(h["sent"].values()) for h in soak.hostile_sent if h["slot"] == s.index}
+        row["violations"] = v
+        violations += [f"phase {s.index} ({s.phase.name}): {x}" for x in v]
+        phases.append(row)
+    ledger = _ledger(soak, sides, ch, windows, dt, end)
+    for d, lg in ledger.items():
+        if lg["unaccounted"]:
+            violations.append(
+                f"{d}: {lg['unaccounted']} sequence numbers unaccounted, e.g. {lg['unaccounted_examples'][:3]}"
+            )
+    hostile = _hostile(soak)
+    violations += hostile.pop("violations")
+    memory = _memory(soak)
+    violations += memory.pop("violations")
+    return {
+        "run_id": soak.run_id,
+        "profile": soak.profile.name,
+        "profile_source": soak.profile.source,
+        "controller": soak.args.controller,
+        "duration_s": end,
+        "rt_priority": soak.args.rt_priority,
+        "bounds": {k: getattr(b, k) for k in b.__dataclass_fields__},
+        "verdict": "interrupted" if interrupted else ("pass" if not violations else "fail"),
+        "violations": violations,
+        "phases": phases,
+        "kills": kills,
+        "ledger": ledger,
+        "hostile": hostile,
+        "memory": memory,
+        "instances": [i.describe() for i in soak.instances],
+        "events": soak.events,
+        "machine_samples": soak.machine,
+    }
+
+
+def _machine(soak: Soak, slot: Slot) -> dict[str, Any]:
+    """The machine during a phase: probe time relative to the run's fastest decile, and CPU steal."""
+    m = soak.machine
+    if len(m) < 2:
+        return {"slowdown": None, "steal_pct": None}
+    probe = np.array([x[1] for x in m])
+    fast = float(np.percentile(probe, 10))
+    inside = [i for i, x in enumerate(m) if slot.t0 <= x[0] < slot.t1]
+    if not inside:
+        return {"slowdown": None, "steal_pct": None}
+    a, b = max(0, inside[0] - 1), inside[-1]
+    total = m[b][3] - m[a][3]
+    return {"slowdown": round(float(np.median(probe[inside])) / fast, 2),
+            "steal_pct": round(100.0 * (m[b][2] - m[a][2]) / total, 2) if total > 0 else None}  # fmt: skip
+
+
+def _linkdict(params: Any) -> dict[str, Any]:
+    from common.config import to_dict
+
+    return to_dict(params)
+
+
+def _ledger(soak: Soak, sides: Sides, ch: dict[str, list], windows: list, dt: float, end: float) -> dict[str, Any]:
+    out = {}
+    for d, sender, receiver in (("m2s", "master", "slave"), ("s2m", "slave", "master")):
+        sent = [tr["k"] for _, tr in sides.by[sender]]
+        arrived = [tr["rx_seq"] for _, tr in sides.by[receiver]]
+        fates = [f for _, f, _ in ch[d]]
+        out[d] = classify(sent, fates, arrived, windows, dt, end)
+    return out
+
+
+def _hostile(soak: Soak) -> dict[str, Any]:
+    """Injected against rejected, per reason and target; exact where genuine traffic cannot add any."""
+    out: dict[str, Any] = {"violations": []}
+    for target in ("slave", "master"):
+        sent: dict[str, int] = dict.fromkeys(REASONS, 0)
+        for h in soak.hostile_sent:
+            if h["target"] == target:
+                for r, n in h["sent"].items():
+                    sent[r] += n
+        if not any(sent.values()):
+            continue
+        rejected: dict[str, int] = {}
+        final = True
+        spans = [h["t"] for h in soak.hostile_sent if h["target"] == target]
+        for inst in soak.instances:
+            if inst.name != target:
+                continue
+            st = _stats(inst)
+            gone = inst.killed_t if inst.killed_t is not None else inst.ended_t
+            lived = any(inst.started_t <= t1 and (gone is None or gone >= t0) for t0, t1 in spans)
+            final &= st["_final"] or not lived  # a killed instance's checkpoint is exact if no packet hit it
+            rej = st.get("packets", st.get("rx", {})).get("rejected", {})
+            for r, n in rej.items():
+                rejected[r] = rejected.get(r, 0) + n
+        rows = {r: {"sent": sent[r], "rejected": rejected.get(r, 0)} for r in REASONS}
+        out[target] = {"per_reason": rows, "from_final_stats": final}
+        for r, x in rows.items():
+            short = x["rejected"] < x["sent"] if r in NATURAL else x["rejected"] != x["sent"]
+            if short and final:
+                out["violations"].append(f"hostile at the {target}: {x['sent']} {r} packets sent, "
+                                         f"{x['rejected']} rejected as {r}")  # fmt: skip
+    return out
+
+
+def _memory(soak: Soak) -> dict[str, Any]:
+    b = soak.profile.bounds
+    out: dict[str, Any] = {"violations": [], "instances": []}
+    for inst in soak.instances:
+        rss = inst.rss
+        row: dict[str, Any] = {"name": inst.name, "instance": inst.n, "samples": len(rss)}
+        if rss:
+            row["rss_first_mb"], row["rss_last_mb"], row["rss_max_mb"] = rss[0][1], rss[-1][1], max(m for _, m in rss)
+            late = [(t, m) for t, m in rss if t >= rss[0][0] + b.warmup_s]
+            if late and rss[-1][0] - rss[0][0] >= b.warmup_s + 10.0:
+                growth = late[-1][1] - late[0][1]
+                span = late[-1][0] - late[0][0]
+                row["growth_after_warmup_mb"] = round(growth, 2)
+                row["growth_mb_per_min"] = round(60.0 * growth / span, 3) if span > 0 else None
+                if growth > b.rss_growth_mb:
+                    out["violations"].append(f"{inst.name} (instance {inst.n}) RSS grew {growth:.1f} MB after "
+                                             f"warm-up > {b.rss_growth_mb:g} MB")  # fmt: skip
+            else:
+                row["growth_after_warmup_mb"] = None  # lived too short to judge
+        out["instances"].append(row)
+    return out
+
+
+def _fmt(v: float | None, scale: float = 1.0, f: str = "{:.0f}") -> str:
+    return "-" if v is None else f.format(v * scale)
+
+
+def print_table(doc: dict[str, Any]) -> None:
+    """The per-phase table and the verdict, for the terminal."""
+    print(f"{'#':>3} {'t [s]':>11}  {'phase':<38} {'lat p99 m/s [us]':>17} {'ovr m/s':>8} "
+          f"{'rel p99':>7} {'m2s delay':>10} {'drop':>5} {'imp [mm]':>8} {'trips':>5} {'slow':>5}  ok")  # fmt: skip
+    for p in doc["phases"]:
+        m, s, c = p["master"], p["slave"], p["channel"]
+        drop = sum(c["m2s"]["dropped"].values()) + sum(c["s2m"]["dropped"].values())
+        lat = f"{_fmt(m['lateness_us']['p99'])}/{_fmt(s['lateness_us']['p99'])}"
+        ovr = f"{m['overruns']}/{s['overruns']}"
+        dl = c["m2s"]["delay_s"]["mean"]
+        print(f"{p['index']:>3} {p['t0']:>5.0f}-{p['t1']:<5.0f}  {p['name'][:38]:<38} {lat:>17} {ovr:>8} "
+              f"{_fmt(c['release_error_burst_heads_us']['p99']):>7} {_fmt(dl, 1e3, '{:.0f} ms'):>10} {drop:>5} "
+              f"{_fmt(p['slave_impedance_rmse_m'], 1e3, '{:.3f}'):>8} "
+              f"{m['watchdog_trips'] + s['watchdog_trips']:>5} {_fmt(p['machine']['slowdown'], 1, '{:.1f}x'):>5}  "
+              f"{'ok' if not p['violations'] else 'FAIL'}")  # fmt: skip
+    for d, lg in doc["ledger"].items():
+        print(f"ledger {d}: {lg['published']} published, {lg['arrived']} arrived, dropped {lg['dropped']}, "
+              f"corrupted {lg['corrupted']}, due after end {lg['due_after_end']}, lost in faults "
+              f"{lg['lost_in_fault']}, unaccounted {lg['unaccounted']}")  # fmt: skip
+    for k in doc["kills"]:
+        print(f"{k['name']} killed at {k['killed_t']:.2f} s, working again after {_fmt(k['outage_s'], 1, '{:.2f}')} s")
+    for v in doc["violations"]:
+        print(f"VIOLATION: {v}")
+    print(f"verdict: {doc['verdict'].upper()} ({len(doc['violations'])} violations)")
+
+
+def load(out: Path) -> dict[str, Any]:
+    return json.loads((out / "soak.json").read_text())
