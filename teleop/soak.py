@@ -84,6 +84,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--rt-priority", type=int, default=None, metavar="N", help="SCHED_FIFO priority (default: 10 where permitted)"
     )
     p.add_argument("--no-rt", action="store_true", help="never use SCHED_FIFO")
+    p.add_argument(
+        "--rejudge",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="judge a finished soak in DIR again (e.g. with other bounds from --profile); runs nothing",
+    )
     p.add_argument("--connect-timeout", type=float, default=60.0, metavar="S",
                    help="give up if the processes are not all connected after S s (default: 60)")  # fmt: skip
 
@@ -310,6 +317,15 @@ class Soak:
                 self.failure = f"{', '.join(hung)} did not stop within {runner.SHUTDOWN_GRACE_S:.0f} s of the end"
             time.sleep(POLL_S)
 
+    def state(self, interrupted: bool) -> dict[str, Any]:
+        a = self.args
+        return {"run_id": self.run_id, "failure": self.failure, "interrupted": interrupted,
+                "args": {"controller": a.controller, "duration": a.duration, "rt_priority": a.rt_priority,
+                         "seed": a.seed, "config": None if a.config is None else str(a.config.resolve()),
+                         "profile": str(Path(self.profile.source).resolve())},
+                "instances": [i.describe() for i in self.instances], "hostile_sent": self.hostile_sent,
+                "machine": self.machine, "events": self.events}  # fmt: skip
+
     def _channel_back(self) -> bool:
         inst = self.current["channel"]
         with self.status_lock:
@@ -319,6 +335,13 @@ class Soak:
 
 def main(cfg: Config, args: argparse.Namespace) -> int:
     from teleop import soakreport
+
+    if args.rejudge is not None:
+        try:
+            return soakreport.rejudge(args.rejudge, args.profile)
+        except (ConfigError, ValueError, OSError, KeyError) as err:
+            print(f"teleop soak --rejudge: {err}", file=sys.stderr)
+            return 2
 
     try:
         profile = load_profile(args.profile, {"m2s": cfg.channel.m2s, "s2m": cfg.channel.s2m})
@@ -358,6 +381,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
             interrupted = _run(soak, slots, actions)
         finally:
             soak.log.close()
+        write_json(out / "soak_state.json", soak.state(interrupted))  # enough to judge again (--rejudge)
         merged = runner._merge_recordings(out, mode, arg) if mode != "off" else None
         doc = soakreport.judge(soak, slots, interrupted)
         write_json(out / "soak.json", doc)

@@ -389,5 +389,36 @@ def print_table(doc: dict[str, Any]) -> None:
     print(f"verdict: {doc['verdict'].upper()} ({len(doc['violations'])} violations)")
 
 
-def load(out: Path) -> dict[str, Any]:
-    return json.loads((out / "soak.json").read_text())
+def rejudge(out: Path, profile: Path | None) -> int:
+    """Judge a finished soak again from OUT/soak_state.json and its files (``--profile`` for other bounds)."""
+    from types import SimpleNamespace
+
+    from common.config import load
+    from common.soak import load_profile, schedule
+    from teleop.stats import write_json
+
+    st = json.loads((out / "soak_state.json").read_text())
+    a = st["args"]
+    cfg = load(a["config"])
+    prof = load_profile(profile or Path(a["profile"]), {"m2s": cfg.channel.m2s, "s2m": cfg.channel.s2m})
+    insts = []
+    for d in st["instances"]:
+        i = SimpleNamespace(
+            name=d["name"],
+            n=d["instance"],
+            out=Path(d["out"]),
+            started_t=d["started_t"],
+            killed_t=d["killed_t"],
+            ended_t=d["ended_t"],
+            rss=[tuple(x) for x in d["rss_mb"]],
+        )
+        i.describe = lambda d=d: d
+        insts.append(i)
+    soak = SimpleNamespace(cfg=cfg, profile=prof, run_id=st["run_id"], failure=st["failure"], instances=insts,
+                           hostile_sent=st["hostile_sent"], machine=[tuple(x) for x in st["machine"]],
+                           events=st["events"], args=SimpleNamespace(**a))  # fmt: skip
+    slots, _ = schedule(prof, a["duration"])
+    doc = judge(soak, slots, st["interrupted"])  # type: ignore[arg-type]
+    write_json(out / "soak.json", doc)
+    print_table(doc)
+    return 0 if doc["verdict"] == "pass" else 1

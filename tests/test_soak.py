@@ -121,13 +121,21 @@ def test_a_bad_profile_stops_the_soak_before_anything_starts(tmp_path: Path) -> 
 
 
 def test_a_soak_fails_on_a_violated_bound_and_on_an_unexpected_death(tmp_path: Path) -> None:
-    strict = tmp_path / "strict.toml"
-    strict.write_text("[bounds]\nslave_impedance_rmse_m = 1e-9\n[[phase]]\nname = 'strict'\nduration_s = 6\n")
-    r = subprocess.run([*TELEOP, "soak", "--profile", str(strict), "--rerun", "off", "--out", str(tmp_path / "a")],
+    short = tmp_path / "short.toml"
+    short.write_text("[[phase]]\nname = 'short'\nduration_s = 6\n")
+    r = subprocess.run([*TELEOP, "soak", "--profile", str(short), "--rerun", "off", "--out", str(tmp_path / "a")],
                        cwd=ROOT, capture_output=True, text=True, timeout=200)  # fmt: skip
+    first = json.loads((tmp_path / "a" / "soak.json").read_text())
+    assert r.returncode in (0, 1) and first["phases"][0]["slave_impedance_rmse_m"] < 0.005
+    # the same files judged again against an impossible tracking bound must fail, naming it
+    strict = tmp_path / "strict.toml"
+    strict.write_text("[bounds]\nslave_impedance_rmse_m = 1e-9\n" + short.read_text())
+    r = subprocess.run([*TELEOP, "soak", "--rejudge", str(tmp_path / "a"), "--profile", str(strict)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=200)  # fmt: skip
     doc = json.loads((tmp_path / "a" / "soak.json").read_text())
-    assert r.returncode == 1 and doc["verdict"] == "fail"
+    assert r.returncode == 1 and doc["verdict"] == "fail", r.stderr
     assert any("slave impedance RMSE" in v for v in doc["violations"]), doc["violations"]
+    assert doc["phases"][0]["slave_impedance_rmse_m"] == first["phases"][0]["slave_impedance_rmse_m"]
 
     long = tmp_path / "long.toml"
     long.write_text("[[phase]]\nname = 'long'\nduration_s = 60\n")
