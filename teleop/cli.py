@@ -98,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     from teleop import soak
 
     soak.add_parser(sub)
+    from teleop import sweep
+
+    sweep.add_parser(sub)
     from teleop import router
 
     router.add_parser(sub)
@@ -184,6 +187,10 @@ def main(argv: list[str] | None = None) -> int:
         from teleop import runner
 
         return runner.main(cfg, args)
+    if args.command == "sweep":
+        from teleop import sweep
+
+        return sweep.main(cfg, args)
     if args.command == "soak":
         from teleop import soak
 

@@ -339,8 +339,11 @@ def _hostile(soak: Soak) -> dict[str, Any]:
 def _memory(soak: Soak) -> dict[str, Any]:
     b = soak.profile.bounds
     out: dict[str, Any] = {"violations": [], "instances": []}
+    end = soak.args.duration
     for inst in soak.instances:
-        rss = inst.rss
+        # while the run lasts: after it, a process computes its final stats from its memory-mapped
+        # trace files, whose pages count in its RSS (file-backed, reclaimable; ~0.7 GB after 30 min)
+        rss = [(t, m) for t, m in inst.rss if t <= end]
         row: dict[str, Any] = {"name": inst.name, "instance": inst.n, "samples": len(rss)}
         if rss:
             row["rss_first_mb"], row["rss_last_mb"], row["rss_max_mb"] = rss[0][1], rss[-1][1], max(m for _, m in rss)

@@ -1,0 +1,130 @@
+"""``teleop sweep``: rows identical to single ``teleop sim`` runs, resumable, local and Dask alike."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from common.config import ConfigError, load
+from common.grid import Axis, apply, config_of, parse_values, runs
+from common.lockstep import simulate
+from common.metrics import compute
+from teleop.sweep import flatten
+
+ROOT = Path(__file__).resolve().parents[1]
+TELEOP = [sys.executable, "-m", "teleop"]
+ARGS = ["--controllers", "anfis-dob,pid", "--delay-mean", "0.05:0.25:2", "--delay-std", "0.01", "--seeds", "2",
+        "--duration", "1.5", "--no-figures"]  # fmt: skip
+
+
+def test_value_specs() -> None:
+    assert parse_values("0:0.5:11", "x")[1] == 0.05 and len(parse_values("0:0.5:11", "x")) == 11
+    assert parse_values("0.1,0.2", "x") == (0.1, 0.2) and parse_values("3", "x") == (3,)
+    assert parse_values("fifo,independent", "x") == ("fifo", "independent")
+    for bad in ("0:1:x", "0:1:0", "", "1,,2"):
+        with pytest.raises(ValueError):
+            parse_values(bad, "--delay-mean")
+
+
+def test_a_grid_sets_any_config_key_and_refuses_unknown_ones() -> None:
+    base = load(None)
+    assert apply(base, {"coupling.k_fe": 2.5}).coupling.k_fe == 2.5
+    with pytest.raises(ConfigError, match=r"coupling\.k_fee: unknown config key"):
+        apply(base, {"coupling.k_fee": 1.0})
+    with pytest.raises(ConfigError, match=r"channel\.m2s\.loss"):
+        apply(base, {"channel.m2s.loss": 2.0})
+    axes = [Axis("delay_mean", ("channel.m2s.delay.mean", "channel.s2m.delay.mean"), (0.1, 0.3))]
+    rs = runs(["pid"], axes, [1, 2])
+    assert len(rs) == 4 and len({r.cell for r in rs}) == 2
+    cfg = config_of(base, axes, rs[-1])
+    assert cfg.channel.m2s.delay.mean == cfg.channel.s2m.delay.mean == 0.3
+
+
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("sweep") / "local"
+    r = subprocess.run([*TELEOP, "sweep", *ARGS, "--workers", "2", "--out", str(out)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def _rows(out: Path) -> list[dict]:
+    with (out / "sweep.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_sweep_rows_are_bit_identical_to_single_runs(local_sweep: Path) -> None:
+    rows = _rows(local_sweep)
+    assert len(rows) == 8
+    base = load(None)
+    base = replace(base, sim=replace(base.sim, duration=1.5))
+    for row in (rows[0], rows[-1]):  # a sample: first and last
+        cfg = apply(base, {"channel.m2s.delay.mean": float(row["delay_mean"]),
+                           "channel.s2m.delay.mean": float(row["delay_mean"]),
+                           "channel.m2s.delay.std": 0.01, "channel.s2m.delay.std": 0.01})  # fmt: skip
+        single = flatten(compute(cfg, simulate(cfg, row["controller"], int(row["seed"]))))
+        for key in ("slave_impedance_rmse_m", "master_slave_rmse_m", "force_rmse_n", "delay_m2s_s.mean"):
+            assert float(row[key]) == single[key], key  # repr() round-trips a float exactly
+
+
+def test_summary_has_median_p90_and_divergence_per_cell(local_sweep: Path) -> None:
+    doc = json.loads((local_sweep / "summary.json").read_text())
+    assert len(doc["cells"]) == 4
+    for c in doc["cells"]:
+        assert c["runs"] == 2 and c["divergence_rate"] == 0.0
+        m = c["metrics"]["slave_impedance_rmse_m"]
+        assert m["median"] <= m["p90"] and m["n"] == 2
+
+
+def test_an_interrupted_sweep_resumes_without_rerunning_finished_runs(local_sweep: Path, tmp_path: Path) -> None:
+    import shutil
+
+    out = tmp_path / "resume"
+    shutil.copytree(local_sweep, out)
+    runs_dir = out / "runs"
+    victims = sorted(runs_dir.glob("*/*.json"))[:3]
+    kept = {p: p.stat().st_mtime_ns for p in sorted(runs_dir.glob("*/*.json"))[3:]}
+    for p in victims:
+        p.unlink()
+    r = subprocess.run([*TELEOP, "sweep", *ARGS, "--workers", "1", "--out", str(out)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == 0 and "5 already done" in r.stdout, r.stdout
+    assert all(p.exists() for p in victims)
+    assert all(p.stat().st_mtime_ns == t for p, t in kept.items())  # finished runs were not redone
+    assert _rows(out) == _rows(local_sweep)
+
+
+def test_a_diverging_run_is_a_recorded_result(tmp_path: Path) -> None:
+    cfg = tmp_path / "wild.toml"
+    cfg.write_text("[impedance]\nK = [1e7, 1e7]\nB = [1e-3, 1e-3]\n")  # as test_sim's divergence test
+    out = tmp_path / "wild"
+    r = subprocess.run([*TELEOP, "sweep", "--config", str(cfg), "--controllers", "nominal", "--seeds", "1",
+                        "--duration", "5", "--no-figures", "--out", str(out)], cwd=ROOT, capture_output=True,
+                       text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    (row,) = _rows(out)
+    assert row["diverged"] == "True"
+
+
+def test_a_bad_grid_is_refused_before_anything_runs(tmp_path: Path) -> None:
+    r = subprocess.run([*TELEOP, "sweep", "--set", "channel.m2s.loss=0:2:3", "--out", str(tmp_path / "x")], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert r.returncode == 2 and "channel.m2s.loss" in r.stderr and not (tmp_path / "x").exists()
+
+
+def test_a_dask_cluster_gives_the_same_rows(local_sweep: Path, tmp_path: Path) -> None:
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as lc:
+        out = tmp_path / "dask"
+        r = subprocess.run([*TELEOP, "sweep", *ARGS, "--executor", "dask", "--scheduler", lc.scheduler_address,
+                            "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    strip = lambda rows: [{k: v for k, v in row.items() if k != "wall_s"} for row in rows]  # noqa: E731
+    assert strip(_rows(out)) == strip(_rows(local_sweep))
