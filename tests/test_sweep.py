@@ -55,6 +55,11 @@ def local_sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+def _strip(rows: list[dict]) -> list[dict]:
+    """Rows without the wall-clock column (the only one that may differ between two executions)."""
+    return [{k: v for k, v in row.items() if k != "wall_s"} for row in rows]
+
+
 def _rows(out: Path) -> list[dict]:
     with (out / "sweep.csv").open() as f:
         return list(csv.DictReader(f))
@@ -98,7 +103,7 @@ def test_an_interrupted_sweep_resumes_without_rerunning_finished_runs(local_swee
     assert r.returncode == 0 and "5 already done" in r.stdout, r.stdout
     assert all(p.exists() for p in victims)
     assert all(p.stat().st_mtime_ns == t for p, t in kept.items())  # finished runs were not redone
-    assert _rows(out) == _rows(local_sweep)
+    assert _strip(_rows(out)) == _strip(_rows(local_sweep))
 
 
 def test_a_diverging_run_is_a_recorded_result(tmp_path: Path) -> None:
@@ -126,5 +131,4 @@ def test_a_dask_cluster_gives_the_same_rows(local_sweep: Path, tmp_path: Path) -
         r = subprocess.run([*TELEOP, "sweep", *ARGS, "--executor", "dask", "--scheduler", lc.scheduler_address,
                             "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=600)  # fmt: skip
     assert r.returncode == 0, r.stderr
-    strip = lambda rows: [{k: v for k, v in row.items() if k != "wall_s"} for row in rows]  # noqa: E731
-    assert strip(_rows(out)) == strip(_rows(local_sweep))
+    assert _strip(_rows(out)) == _strip(_rows(local_sweep))
