@@ -16,9 +16,9 @@ import numpy as np
 from common.grid import Axis
 from teleop.figures import COLORS
 
-PANELS = (
-    ("slave_impedance_rmse_m", "slave impedance RMSE [mm]", 1e3),
-    ("master_slave_rmse_m", "master-slave RMSE [mm]", 1e3),
+PANELS = (  # (metric, label, scale, log axis)
+    ("slave_impedance_rmse_m", "slave impedance RMSE [mm]", 1e3, True),
+    ("master_slave_rmse_m", "master-slave RMSE [mm]", 1e3, False),
 )
 
 
@@ -40,19 +40,20 @@ def write_figures(folder: Path, rows: list[dict[str, Any]], axes: list[Axis], co
     for c in controllers:
         color = COLORS.get(c)
         div = []
-        stats: dict[str, list[tuple[float, float, float]]] = {k: [] for k, _, _ in PANELS}
+        stats: dict[str, list[tuple[float, float, float]]] = {k: [] for k, *_ in PANELS}
         for x in xs:
             rs = [r for r in rows if r["controller"] == c and r.get(ax0.name) == x]
             div.append(100.0 * np.mean([bool(r.get("diverged")) for r in rs]) if rs else np.nan)
-            for key, _, scale in PANELS:
+            for key, _, scale, _ in PANELS:
                 v = [r[key] * scale for r in rs if not r.get("diverged") and isinstance(r.get(key), int | float)]
                 stats[key].append(tuple(np.percentile(v, [50, 10, 90])) if v else (np.nan,) * 3)
-        for p, (key, label, _) in zip(panels, PANELS):
+        for p, (key, label, _, log) in zip(panels, PANELS):
             a = np.array(stats[key])
             p.plot(xs, a[:, 0], "o-", color=color, label=c)
             p.fill_between(xs, a[:, 1], a[:, 2], color=color, alpha=0.2)
             p.set_ylabel(label)
-            p.set_yscale("log")
+            if log:
+                p.set_yscale("log")
         panels[-1].plot(xs, div, "o-", color=color, label=c)
     panels[-1].set_ylabel("runs diverged [%]")
     panels[-1].set_ylim(-5, 105)
