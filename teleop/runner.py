@@ -39,18 +39,11 @@ SHUTDOWN_GRACE_S = 30.0
 PREFIX = {"channel": "channel", "slave": "slave  ", "master": "master "}
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    r = sub.add_parser(
-        "run",
-        help="run master, slave and channel as three real-time processes with live Rerun",
-        description="Start a Rerun hub, then channel, slave and master as child processes on Zenoh "
-        "(loopback, explicit endpoints), run, stop them cleanly and write OUT/run.json.",
-    )
+def add_launch_args(r: argparse.ArgumentParser) -> None:
+    """Flags of every command that launches the three processes (teleop run, teleop soak)."""
     r.add_argument("--config", type=Path, default=None, metavar="FILE", help="TOML config")
     r.add_argument("--controller", choices=CONTROLLERS, default="anfis-dob", help="controller (default: anfis-dob)")
-    r.add_argument("--duration", type=float, default=20.0, metavar="S", help="run length [s] (default: 20)")
     r.add_argument("--seed", type=int, default=1, help="seed of the channel's delay draws (default: 1)")
-    r.add_argument("--out", type=Path, default=Path("out/run"), metavar="DIR", help="output folder (default: out/run)")
     r.add_argument("--run-id", default=None, help="run id (default: generated)")
     r.add_argument(
         "--rerun",
@@ -64,13 +57,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--grpc-port", type=int, default=None, help="Rerun hub gRPC port (default: a free port)")
     r.add_argument("--zenoh-port", type=int, default=None, help="channel's Zenoh listen port (default: a free port)")
     r.add_argument(
-        "--zenoh-config",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="zenoh JSON5 config given to all three processes",
-    )
-    r.add_argument(
         "--rt-priority",
         type=int,
         default=None,
@@ -79,6 +65,27 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "(default: 10 where permitted, i.e. as root or with an RLIMIT_RTPRIO; else none)",
     )
     r.add_argument("--no-rt", action="store_true", help="never use SCHED_FIFO, even where permitted")
+    r.add_argument("--connect-timeout", type=float, default=60.0, metavar="S",
+                   help="give up if the processes are not all connected after S s (default: 60)")  # fmt: skip
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    r = sub.add_parser(
+        "run",
+        help="run master, slave and channel as three real-time processes with live Rerun",
+        description="Start a Rerun hub, then channel, slave and master as child processes on Zenoh "
+        "(loopback, explicit endpoints), run, stop them cleanly and write OUT/run.json.",
+    )
+    add_launch_args(r)
+    r.add_argument("--duration", type=float, default=20.0, metavar="S", help="run length [s] (default: 20)")
+    r.add_argument("--out", type=Path, default=Path("out/run"), metavar="DIR", help="output folder (default: out/run)")
+    r.add_argument(
+        "--zenoh-config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="zenoh JSON5 config given to all three processes",
+    )
     r.add_argument("--pin", action="store_true", help="pin master to CPU 0 and slave to CPU 1")
     r.add_argument(
         "--secure",
@@ -87,8 +94,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="DIR",
         help="run over mutual TLS with passwords and an ACL, from the files of 'teleop secure --out DIR'",
     )
-    r.add_argument("--connect-timeout", type=float, default=60.0, metavar="S",
-                   help="give up if the processes are not all connected after S s (default: 60)")  # fmt: skip
 
 
 def parse_rerun(tokens: list[str]) -> tuple[str, str | None]:

@@ -31,7 +31,6 @@ import numpy as np
 
 from common.codec import KIND_MASTER, KIND_SLAVE, run_tag
 from common.config import Config, ConfigError
-from common.controller import CONTROLLERS
 from common.hostile import REASONS, craft
 from common.soak import Action, Profile, Slot, load_profile, schedule
 from teleop import runner, topics
@@ -65,25 +64,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="soak profile TOML (default: the shipped common/soak_default.toml)",
     )
-    p.add_argument("--config", type=Path, default=None, metavar="FILE", help="TOML config")
-    p.add_argument("--controller", choices=CONTROLLERS, default="anfis-dob", help="controller (default: anfis-dob)")
-    p.add_argument("--seed", type=int, default=1, help="seed of the channel's draws and the hostile packets")
+    runner.add_launch_args(p)
     p.add_argument("--out", type=Path, default=Path("out/soak"), metavar="DIR", help="output folder")
-    p.add_argument("--run-id", default=None, help="run id (default: generated)")
-    p.add_argument(
-        "--rerun",
-        nargs="+",
-        default=["serve"],
-        metavar="MODE",
-        help="as for teleop run: serve (default), spawn, connect URL, save FILE, off",
-    )
-    p.add_argument("--web-port", type=int, default=9090, help="web viewer port for --rerun serve")
-    p.add_argument("--grpc-port", type=int, default=None, help="Rerun hub gRPC port (default: a free port)")
-    p.add_argument("--zenoh-port", type=int, default=None, help="channel's Zenoh listen port (default: free)")
-    p.add_argument(
-        "--rt-priority", type=int, default=None, metavar="N", help="SCHED_FIFO priority (default: 10 where permitted)"
-    )
-    p.add_argument("--no-rt", action="store_true", help="never use SCHED_FIFO")
     p.add_argument(
         "--rejudge",
         type=Path,
@@ -91,8 +73,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="DIR",
         help="judge a finished soak in DIR again (e.g. with other bounds from --profile); runs nothing",
     )
-    p.add_argument("--connect-timeout", type=float, default=60.0, metavar="S",
-                   help="give up if the processes are not all connected after S s (default: 60)")  # fmt: skip
 
 
 def probe_us() -> float:

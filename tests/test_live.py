@@ -181,7 +181,11 @@ def test_the_link_is_changed_while_running(tmp_path: Path) -> None:
     assert proc.returncode == 0
     ch = json.loads((tmp_path / "run.json").read_text())["processes"]["channel"]["directions"]
     assert ch["m2s"]["changes"] == 1 and ch["m2s"]["params"]["loss"] == 1.0
-    assert ch["m2s"]["dropped"]["loss"] > 3000  # everything after the change
+    events = json.loads((tmp_path / "run.json").read_text())["processes"]["channel"]["events"]
+    t_change = next(e["t"] for e in events if e["text"].startswith("link m2s"))
+    assert t_change < 7.0, events
+    # everything after the change is dropped (timed from the channel's own note, not from our sleep)
+    assert ch["m2s"]["dropped"]["loss"] >= 0.95 * (8.0 - t_change) / 1e-3, (t_change, ch["m2s"]["dropped"])
     assert ch["s2m"]["delay_s"]["p99"] > 0.18  # the later delays come from the new mean
 
 
