@@ -43,7 +43,7 @@ from teleop import origin, topics
 from teleop.clock import RunClock, drop_realtime, set_realtime
 from teleop.live_log import LiveLog
 from teleop.procmain import serve
-from teleop.sideproc import add_common_args
+from teleop.sideproc import EVENTS_IN_STATUS, add_common_args
 from teleop.stats import summary, write_json
 from teleop.tracefile import IOThread, TraceWriter, read_trace, trace_path
 from teleop.zsession import open_session, publisher, zenoh_config
@@ -291,7 +291,7 @@ class ChannelProcess:
         return 0
 
     def _status(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"name": "channel", "t0_unix": self.t0}
+        out: dict[str, Any] = {"name": "channel", "t0_unix": self.t0, "events": self.events[-EVENTS_IN_STATUS:]}
         loop = self.loop
         for name, d in self.dirs.items():
             out[name] = {"in": d.received, "dropped": dict(d.dropped), "duplicated": d.duplicated,

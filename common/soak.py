@@ -54,7 +54,9 @@ class Bounds:
     less than ``warmup_s + 10`` s are not judged); restart_s: a restarted
     process must be working (ticking, forwarding) within this long of its
     restart; watchdog_recovery_s: the other sides' watchdogs must have
-    recovered within this long of that.
+    recovered within this long of that; detect_s: every other process must log
+    a killed one as gone (liveliness) within this long of the kill (the Zenoh
+    lease is 1 s; a SIGKILL closes the socket, so it is usually milliseconds).
     """
 
     lateness_p99_us: float = 200.0
@@ -66,6 +68,7 @@ class Bounds:
     recovery_s: float = 2.0
     watchdog_recovery_s: float = 3.0
     restart_s: float = 10.0
+    detect_s: float = 1.5
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

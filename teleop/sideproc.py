@@ -46,6 +46,7 @@ from teleop.zsession import add_zenoh_args, open_session, publisher, zenoh_confi
 LINGER_S = 0.25  # after the last tick, keep receiving this long [s]
 ARM_EVERY = 33  # ticks between arm drawings (~30 Hz at 1 kHz)
 STATUS_EVERY = 1000  # ticks between status messages (1 Hz at 1 kHz)
+EVENTS_IN_STATUS = 20  # the newest events in each status (and checkpoint), so a SIGKILL keeps them
 
 
 def add_common_args(p: argparse.ArgumentParser, default_mode: str) -> None:
@@ -249,6 +250,7 @@ class SideProcess:
             "name": self.role, "t": t, "ticks": self.trace.records, "published": self.published, "rx": rx,
             "overruns": st.overruns, "skipped": st.skipped,
             "safe_state": self.side.watchdog.tripped, "safety": safety_stats(self.side),
+            "events": self.events[-EVENTS_IN_STATUS:],
             "lateness_us_last_s": summary(st.lateness_us),  # the last RECENT (1000) ticks
         }  # fmt: skip
 

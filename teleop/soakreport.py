@@ -194,6 +194,13 @@ def judge(soak: Soak, slots: list[Slot], interrupted: bool) -> dict[str, Any]:
             violations.append(f"{inst.name} restarted at t = {restarted:.2f} s took {back - restarted:.1f} s to work")
         kills.append({"name": inst.name, "killed_t": inst.killed_t, "restarted_t": restarted, "recovered_t": back,
                       "outage_s": None if back is None else back - inst.killed_t})  # fmt: skip
+    for k in kills:
+        k["detected_s"] = _detections(soak, k)
+        for who, dt_ in k["detected_s"].items():
+            if dt_ is None or dt_ > b.detect_s:
+                late = "never" if dt_ is None else f"after {dt_:.2f} s"
+                violations.append(f"{who} noticed {k['name']}'s death at t = {k['killed_t']:.2f} s {late} "
+                                  f"(bound {b.detect_s:g} s)")  # fmt: skip
     windows = [(k["killed_t"] - RECORD_LOSS_S, (k["recovered_t"] or end) + 0.1, f"{k['name']} killed") for k in kills]
     phases = []
     for s in slots:
@@ -284,6 +291,29 @@ def _machine(soak: Soak, slot: Slot) -> dict[str, Any]:
     total = m[b][3] - m[a][3]
     return {"slowdown": round(float(np.median(probe[inside])) / fast, 2),
             "steal_pct": round(100.0 * (m[b][2] - m[a][2]) / total, 2) if total > 0 else None}  # fmt: skip
+
+
+def _detections(soak: Soak, kill: dict[str, Any]) -> dict[str, float | None]:
+    """How long each process alive at a kill took to log the victim as gone (liveliness) [s].
+
+    From the observer's final events, or from the newest events in its last checkpoint; an
+    observer whose record ends less than 2 s after the kill (itself killed) is not judged.
+    """
+    out: dict[str, float | None] = {}
+    t_kill = kill["killed_t"]
+    for inst in soak.instances:
+        gone = inst.killed_t if inst.killed_t is not None else inst.ended_t
+        if inst.name == kill["name"] or inst.started_t > t_kill or (gone is not None and gone < t_kill + 2.0):
+            continue
+        st = _stats(inst)
+        events = st.get("events", [])
+        hit = [e["t"] for e in events if e.get("t") is not None and e["t"] >= t_kill - 0.05
+               and e.get("text", "").startswith(f"{kill['name']} gone")]  # fmt: skip
+        if hit:
+            out[f"{inst.name}-{inst.n}"] = round(min(hit) - t_kill, 4)
+        elif st["_final"] or (events and events[-1].get("t", -1) is not None and events[-1]["t"] > t_kill):
+            out[f"{inst.name}-{inst.n}"] = None  # its record covers the kill and has no such event
+    return out
 
 
 def _linkdict(params: Any) -> dict[str, Any]:
@@ -386,7 +416,9 @@ def print_table(doc: dict[str, Any]) -> None:
               f"corrupted {lg['corrupted']}, due after end {lg['due_after_end']}, lost in faults "
               f"{lg['lost_in_fault']}, unaccounted {lg['unaccounted']}")  # fmt: skip
     for k in doc["kills"]:
-        print(f"{k['name']} killed at {k['killed_t']:.2f} s, working again after {_fmt(k['outage_s'], 1, '{:.2f}')} s")
+        seen = ", ".join(f"{w} {_fmt(v, 1e3, '{:.0f} ms')}" for w, v in k.get("detected_s", {}).items())
+        print(f"{k['name']} killed at {k['killed_t']:.2f} s, noticed by {seen or '-'}; working again after "
+              f"{_fmt(k['outage_s'], 1, '{:.2f}')} s")  # fmt: skip
     for v in doc["violations"]:
         print(f"VIOLATION: {v}")
     print(f"verdict: {doc['verdict'].upper()} ({len(doc['violations'])} violations)")

@@ -64,6 +64,8 @@ def test_killed_processes_came_back_and_the_others_rode_it_out(default_soak) -> 
     assert {k["name"] for k in doc["kills"]} == {"channel", "slave"}
     for k in doc["kills"]:
         assert k["outage_s"] is not None and k["outage_s"] < 10.0, k
+        # the survivors saw it through liveliness, fast: the master always (it outlives every kill)
+        assert "master-0" in k["detected_s"] and all(v is not None and v < 1.5 for v in k["detected_s"].values()), k
     names = [(i["name"], i["instance"]) for i in doc["instances"]]
     assert sorted(names) == [("channel", 0), ("channel", 1), ("master", 0), ("slave", 0), ("slave", 1)]
     master = next(i for i in doc["instances"] if i["name"] == "master")
