@@ -254,7 +254,8 @@ def _wait_connected(
     return None, f"not connected after {timeout:.0f} s: no liveliness from {', '.join(missing)}"
 
 
-def _start_hub(mode: str, args: argparse.Namespace, out: Path) -> tuple[subprocess.Popen | None, str | None]:
+def _start_hub(mode: str, args: argparse.Namespace, out: Path,
+               who: str = "teleop run") -> tuple[subprocess.Popen | None, str | None]:  # fmt: skip
     """Start the Rerun hub for serve/spawn and wait for it: (process, gRPC URL).
 
     Raises ValueError for a usage problem, RuntimeError when the hub fails.
@@ -264,7 +265,7 @@ def _start_hub(mode: str, args: argparse.Namespace, out: Path) -> tuple[subproce
     gport = args.grpc_port or free_port()
     if mode == "serve" and not port_free(args.web_port):
         web = free_port()
-        print(f"teleop run: web port {args.web_port} is busy; using {web}", file=sys.stderr)
+        print(f"{who}: web port {args.web_port} is busy; using {web}", file=sys.stderr)
         args.web_port = web
     cmd = [rerun_binary(), "--port", str(gport), "--bind", "127.0.0.1", "--expect-data-soon"]
     if mode == "serve":
@@ -278,7 +279,7 @@ def _start_hub(mode: str, args: argparse.Namespace, out: Path) -> tuple[subproce
     url = f"rerun+http://127.0.0.1:{gport}/proxy"
     if mode == "serve":
         q = urllib.parse.quote(url, safe="")
-        print(f"teleop run: live viewer at http://127.0.0.1:{args.web_port}/?url={q}", flush=True)
+        print(f"{who}: live viewer at http://127.0.0.1:{args.web_port}/?url={q}", flush=True)
     return hub, url
 
 

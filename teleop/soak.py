@@ -351,7 +351,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
         grpc_url = arg if mode == "connect" else None
         if mode in ("serve", "spawn"):
             try:
-                hub, grpc_url = runner._start_hub(mode, args, out)
+                hub, grpc_url = runner._start_hub(mode, args, out, "teleop soak")
             except (ValueError, RuntimeError) as err:
                 print(f"teleop soak: {err}", file=sys.stderr)
                 return 2 if isinstance(err, ValueError) else 1
