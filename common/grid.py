@@ -40,8 +40,10 @@ def parse_values(spec: str, what: str) -> tuple[Any, ...]:
             raise ValueError(f"{what}: expected a:b:n with numbers a, b and an integer n, got {spec!r}") from None
         if k < 1 or not (math.isfinite(lo) and math.isfinite(hi)):
             raise ValueError(f"{what}: need finite ends and n >= 1, got {spec!r}")
-        # rounded so that 0:0.5:11 gives 0.05, not 0.05000000000000001, in files and cell ids
-        return tuple(float(round(v, 12)) for v in np.linspace(lo, hi, k)) if k > 1 else (lo,)
+        # 12 significant digits, so that 0:0.5:11 gives 0.05, not 0.05000000000000001, in files and
+        # cell ids, and 0:1e-9:4 keeps its small values
+        vals = tuple(float(f"{v:.12g}") for v in np.linspace(lo, hi, k)) if k > 1 else (lo,)
+        return _unique(vals, what)
     out = []
     for item in spec.split(","):
         item = item.strip()
@@ -54,7 +56,14 @@ def parse_values(spec: str, what: str) -> tuple[Any, ...]:
                 out.append(item)
             else:
                 raise ValueError(f"{what}: empty item in {spec!r}") from None
-    return tuple(out)
+    return _unique(tuple(out), what)
+
+
+def _unique(values: tuple[Any, ...], what: str) -> tuple[Any, ...]:
+    """The values, refusing repeats (a repeated value would be the same cell twice)."""
+    if len(set(values)) != len(values):
+        raise ValueError(f"{what}: a value is repeated in {list(values)}")
+    return values
 
 
 def set_key(data: dict[str, Any], dotted: str, value: Any) -> None:

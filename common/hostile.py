@@ -9,6 +9,7 @@ are for.
 
 from __future__ import annotations
 
+import math
 import struct
 import zlib
 
@@ -16,7 +17,9 @@ import numpy as np
 
 from common.codec import KIND_MASTER, KIND_SLAVE, SIZE, StateMsg, encode
 
-# Reasons a receiver reports for these packets (``stale``: a sequence number far in the past).
+STALE_S = 20.0  # a hostile "stale" packet is at least this old [s] (beyond the receivers' max_age)
+# Reasons a receiver reports for these packets (``stale``: a sequence number far in the past,
+# which a receiver that has heard its peer rejects; only crafted once t > STALE_S).
 REASONS = ("truncated", "oversized", "bad_magic", "bad_version", "bad_checksum", "bad_kind", "non_finite",
            "foreign_run", "wrong_kind", "bad_seq", "from_future", "stale")  # fmt: skip
 
@@ -58,9 +61,12 @@ def craft(reason: str, rng: np.random.Generator, kind: int, tag: int, t: float, 
     if reason == "bad_seq":
         return msg(s=seq + int(rng.integers(10, 1 << 40)))  # the send time does not match the seq
     if reason == "from_future":
-        s = seq + int(rng.integers(2_000, 10_000_000))  # 2 s to ~3 h ahead
+        s = seq + int(rng.integers(math.ceil(2.0 / dt), math.ceil(10_000.0 / dt)))  # 2 s to ~3 h ahead
         return msg(s=s, ts=s * dt)
     if reason == "stale":
-        s = int(rng.integers(0, max(1, seq - 10_000)))  # at least 10 s in the past
+        back = math.ceil(STALE_S / dt)
+        if seq <= back:
+            raise ValueError(f"stale: needs t > {STALE_S:g} s (a packet {STALE_S:g} s old), got t = {t:g} s")
+        s = int(rng.integers(0, seq - back))  # at least STALE_S in the past
         return msg(s=s, ts=s * dt)
     raise ValueError(f"unknown reason {reason!r}; expected one of {', '.join(REASONS)}")

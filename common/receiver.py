@@ -9,7 +9,10 @@ A sender's sequence number is its tick index, so seq * dt must equal the send
 time it carries (``bad_seq`` otherwise), and nothing may be sent more than
 ``max_ahead`` seconds after the receiver's own clock (``from_future``): a
 hostile or broken packet with a huge sequence number is refused instead of
-locking every later, genuine packet out as stale.
+locking every later, genuine packet out as stale. A packet sent more than
+``max_age`` seconds ago is ``stale`` at once and is not logged as a delay
+sample (no link of this testbed delays by that much; a replayed old packet
+must not pass for a measurement).
 """
 
 from __future__ import annotations
@@ -23,11 +26,14 @@ from common.codec import CodecError, StateMsg, check_header, decode
 class Receiver:
     """Keeps the newest valid packet of one kind from one run."""
 
-    def __init__(self, kind: int, run_tag: int, dt: float | None = None, max_ahead: float = 1.0) -> None:
+    def __init__(
+        self, kind: int, run_tag: int, dt: float | None = None, max_ahead: float = 1.0, max_age: float = 10.0
+    ) -> None:
         self.kind = kind
         self.run_tag = run_tag
         self.dt = dt
         self.max_ahead = max_ahead
+        self.max_age = max_age
         self.latest: StateMsg | None = None
         self.latest_arrival: float | None = None  # when ``latest`` arrived [s]
         self.received = 0
@@ -57,6 +63,9 @@ class Receiver:
                 return False
             if sent > now + self.max_ahead:
                 self.rejected["from_future"] += 1
+                return False
+            if sent < now - self.max_age and self.latest is not None:
+                self.rejected["stale"] += 1
                 return False
             last = self.latest
             if last is not None and seq <= last.seq:  # superseded: its payload is never looked at

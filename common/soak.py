@@ -218,13 +218,30 @@ def _parse_phase(d: Any, key: str, base: dict[str, LinkParams]) -> Phase:
     faults = d.get("fault", [])
     if not isinstance(ramps, list) or not isinstance(faults, list):
         raise ConfigError(f"{key}: ramp and fault must be arrays of tables")
-    return Phase(
+    phase = Phase(
         name,
         duration,
         link,
         tuple(_parse_ramp(r, f"{key}.ramp[{i}]", link) for i, r in enumerate(ramps)),
         tuple(_parse_fault(f, f"{key}.fault[{i}]", duration) for i, f in enumerate(faults)),
     )
+    _check_overlaps(phase, key)
+    for i in range(_ramp_steps(phase)):  # the ramps together, at every step, make valid links
+        _ramped(phase, _ramp_frac(phase, i))
+    return phase
+
+
+def _check_overlaps(phase: Phase, key: str) -> None:
+    """A process can only be killed when it runs: no two kills of one target overlap, nor a
+    hostile burst at a target while it is down; faults of different targets may overlap."""
+    fs = phase.faults
+    for i, a in enumerate(fs):
+        for j, b in enumerate(fs[:i]):
+            if a.target != b.target or (a.kind == "hostile" and b.kind == "hostile"):
+                continue
+            if a.at_s <= b.end_s and b.at_s <= a.end_s:
+                spans = f"{b.kind} {b.at_s:g}-{b.end_s:g} s, {a.kind} {a.at_s:g}-{a.end_s:g} s"
+                raise ConfigError(f"{key}.fault[{i}]: overlaps fault[{j}] on the {a.target} ({spans})")
 
 
 def profile_from_toml(text: str, base: dict[str, LinkParams], source: str = "<profile>") -> Profile:
@@ -297,12 +314,23 @@ def slots(profile: Profile, duration: float) -> list[Slot]:
     return out
 
 
+def _ramp_steps(phase: Phase) -> int:
+    """Link changes a ramped phase makes: one every RAMP_STEP_S, the first at its start."""
+    return max(2, int(phase.duration_s / RAMP_STEP_S)) if phase.ramps else 1
+
+
+def _ramp_frac(phase: Phase, i: int) -> float:
+    """Where step i of ``_ramp_steps`` is along the ramps: 0 at the first, 1 at the last."""
+    n = _ramp_steps(phase)
+    return i / (n - 1) if n > 1 else 0.0
+
+
 def _ramped(phase: Phase, frac: float) -> dict[str, dict[str, Any]]:
     link = dict(phase.link)
     for r in phase.ramps:
         v = r.start + (r.end - r.start) * frac
         for dr in r.directions:
-            link[dr] = update_link(link[dr], _nested(r.key, v), f"ramp {r.key}")
+            link[dr] = update_link(link[dr], _nested(r.key, v), f"ramp {r.key} = {v:g}")
     return {dr: to_dict(link[dr]) for dr in ("m2s", "s2m")}
 
 
@@ -312,13 +340,11 @@ def schedule(profile: Profile, duration: float) -> tuple[list[Slot], list[Action
     actions: list[Action] = []
     for s in ss:
         p = s.phase
-        actions.append(Action(s.t0, "link", s.index, link=_ramped(p, 0.0)))
-        if p.ramps:
-            n = max(1, int(p.duration_s / RAMP_STEP_S))
-            for i in range(1, n + 1):
-                t = s.t0 + i * p.duration_s / n
-                if t < s.t1 - 1e-9:
-                    actions.append(Action(t, "link", s.index, link=_ramped(p, i / n)))
+        n = _ramp_steps(p)
+        for i in range(n):  # step i at t0 + i * D / n; the last one reaches the ramps' end values
+            t = s.t0 + i * p.duration_s / n
+            if t < s.t1 - 1e-9:
+                actions.append(Action(t, "link", s.index, link=_ramped(p, _ramp_frac(p, i))))
         for f in p.faults:
             if s.t0 + f.end_s > s.t1:
                 continue

@@ -31,7 +31,7 @@ import numpy as np
 
 from common.codec import KIND_MASTER, KIND_SLAVE, run_tag
 from common.config import Config, ConfigError
-from common.hostile import REASONS, craft
+from common.hostile import REASONS, STALE_S, craft
 from common.soak import Action, Profile, Slot, load_profile, schedule
 from teleop import runner, topics
 from teleop.live_log import LiveLog
@@ -71,7 +71,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=Path,
         default=None,
         metavar="DIR",
-        help="judge a finished soak in DIR again (e.g. with other bounds from --profile); runs nothing",
+        help="judge a finished soak in DIR again, with the [bounds] of --profile if given; runs nothing",
     )
 
 
@@ -142,8 +142,10 @@ class Hostile(threading.Thread):
         next_t = time.monotonic()
         while not self.halt.is_set():
             reason = REASONS[i % len(REASONS)]
-            self.pub.put(craft(reason, self.rng, self.kind, tag, self.soak.now(), dt))
-            self.sent[reason] += 1
+            t = self.soak.now()
+            if not (reason == "stale" and t <= STALE_S + 1.0):  # no packet that old exists yet
+                self.pub.put(craft(reason, self.rng, self.kind, tag, t, dt))
+                self.sent[reason] += 1
             i += 1
             next_t += self.period
             self.halt.wait(max(0.0, next_t - time.monotonic()))
@@ -166,6 +168,7 @@ class Soak:
         self.hostile_sent: list[dict[str, Any]] = []
         self.link: dict[str, Any] | None = None
         self.slots: list[Slot] = []
+        self.profile_text = ""  # the profile as read at the start (soak_state.json keeps it for --rejudge)
         self.slot = -1
         self.link_resend = False
         self.failure: str | None = None
@@ -284,7 +287,8 @@ class Soak:
                 rc = inst.child.proc.poll()
                 if rc is None or inst.killed_t is not None:
                     continue
-                inst.ended_t = t
+                if inst.ended_t is None:
+                    inst.ended_t = t
                 due = duration + (1.0 if name == "channel" else 0.0) - 0.25
                 if rc != 0 or t < due:
                     self.failure = (
@@ -303,7 +307,9 @@ class Soak:
                 "args": {"controller": a.controller, "duration": a.duration, "rt_priority": a.rt_priority,
                          "seed": a.seed, "config": None if a.config is None else str(a.config.resolve()),
                          "profile": str(Path(self.profile.source).resolve())},
-                "instances": [i.describe() for i in self.instances], "hostile_sent": self.hostile_sent,
+                "profile_text": self.profile_text,
+                "instances": [i.describe() | {"rel_out": os.path.relpath(i.out, self.out)} for i in self.instances],
+                "hostile_sent": self.hostile_sent,
                 "machine": self.machine, "events": self.events}  # fmt: skip
 
     def _channel_back(self) -> bool:
@@ -325,6 +331,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
 
     try:
         profile = load_profile(args.profile, {"m2s": cfg.channel.m2s, "s2m": cfg.channel.s2m})
+        profile_text = Path(profile.source).read_text(encoding="utf-8")
         mode, arg = runner.parse_rerun(args.rerun)
         run_id = topics.check_run_id(args.run_id or f"soak-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:4]}")
     except (ConfigError, ValueError) as err:
@@ -357,6 +364,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
                 return 2 if isinstance(err, ValueError) else 1
         launch = Launch(args, run_id, mode, grpc_url)
         soak = Soak(cfg, profile, args, run_id, launch)
+        soak.profile_text = profile_text
         try:
             interrupted = _run(soak, slots, actions)
         finally:

@@ -41,7 +41,7 @@ if TYPE_CHECKING:
 # Reasons that genuine traffic (even corrupted by the channel) can also produce: a lower bound only.
 NATURAL = ("bad_magic", "bad_version", "bad_checksum", "stale", "duplicate")
 BURST_GAP_S = 200e-6  # a packet due within this of the one before it is released behind it [s]
-RECORD_LOSS_S = 0.3  # a killed process's last trace batch (200 records at 1 kHz), with margin [s]
+RECORD_BATCH = 200  # records per trace batch (teleop.tracefile's default)
 
 
 def _rms(e: np.ndarray) -> float | None:
@@ -162,6 +162,27 @@ def _burst_heads(due: np.ndarray) -> np.ndarray:
     return np.concatenate([[True], np.diff(due) > BURST_GAP_S]) if len(due) else np.zeros(0, bool)
 
 
+def _last_record(sides: Sides, ch: dict[str, list], inst: Instance) -> float | None:
+    """Run time [s] of a (killed) instance's last record on disk; None if it has none.
+
+    Later than that its records were lost with it: the last batch, or more if its IO thread was
+    behind (a write can stall for a second when the disk is busy)."""
+    ts = [-np.inf]
+    if inst.name == "channel":
+        for parts in ch.values():
+            for i, f, _ in parts:
+                a = f["arrival_s"][np.isfinite(f["arrival_s"])] if i is inst else np.empty(0)
+                if len(a):
+                    ts.append(float(a.max()))
+        return max(ts) if len(ts) > 1 else None
+    for i, tr in sides.by[inst.name]:
+        if i is inst and len(tr["k"]):
+            ticks = float(tr["k"][-1] * sides.dt)
+            rx = float(np.max(tr["rx_seq"] * sides.dt + tr["rx_delay"])) if len(tr["rx_seq"]) else ticks
+            ts.append(min(ticks, rx))
+    return max(ts) if len(ts) > 1 else None
+
+
 def _recovered(soak: Soak, sides: Sides, ch: dict[str, list], name: str, n: int) -> float | None:
     """When instance ``n`` of ``name`` first did its work (first tick / first packet) [s]."""
     if name == "channel":
@@ -192,7 +213,9 @@ def judge(soak: Soak, slots: list[Slot], interrupted: bool) -> dict[str, Any]:
             violations.append(f"{inst.name} killed at t = {inst.killed_t:.2f} s never came back")
         elif back is not None and restarted is not None and back - restarted > b.restart_s:
             violations.append(f"{inst.name} restarted at t = {restarted:.2f} s took {back - restarted:.1f} s to work")
-        kills.append({"name": inst.name, "killed_t": inst.killed_t, "restarted_t": restarted, "recovered_t": back,
+        last = _last_record(sides, ch, inst)
+        kills.append({"name": inst.name, "killed_t": inst.killed_t, "last_record_t": last,
+                      "restarted_t": restarted, "recovered_t": back,
                       "outage_s": None if back is None else back - inst.killed_t})  # fmt: skip
     for k in kills:
         k["detected_s"] = _detections(soak, k)
@@ -201,7 +224,13 @@ def judge(soak: Soak, slots: list[Slot], interrupted: bool) -> dict[str, Any]:
                 late = "never" if dt_ is None else f"after {dt_:.2f} s"
                 violations.append(f"{who} noticed {k['name']}'s death at t = {k['killed_t']:.2f} s {late} "
                                   f"(bound {b.detect_s:g} s)")  # fmt: skip
-    windows = [(k["killed_t"] - RECORD_LOSS_S, (k["recovered_t"] or end) + 0.1, f"{k['name']} killed") for k in kills]
+    loss_s = RECORD_BATCH * dt + 0.1  # a victim's unflushed last batch, with margin [s]
+    windows = []
+    for k in kills:
+        t0 = k["killed_t"] - loss_s
+        if k["last_record_t"] is not None:
+            t0 = min(t0, k["last_record_t"] - 0.05)
+        windows.append((t0, (k["recovered_t"] or end) + 0.1, f"{k['name']} killed"))
     phases = []
     for s in slots:
         killed_here = {f.target for f in s.phase.faults if f.kind == "kill" and s.t0 + f.end_s <= s.t1}
@@ -351,8 +380,9 @@ def _hostile(soak: Soak) -> dict[str, Any]:
                 continue
             st = _stats(inst)
             gone = inst.killed_t if inst.killed_t is not None else inst.ended_t
-            lived = any(inst.started_t <= t1 and (gone is None or gone >= t0) for t0, t1 in spans)
-            final &= st["_final"] or not lived  # a killed instance's checkpoint is exact if no packet hit it
+            hit = [t1 for t0, t1 in spans if inst.started_t <= t1 and (gone is None or gone >= t0)]
+            # a killed instance's last checkpoint is exact if it was written after every burst it lived through
+            final &= st["_final"] or not hit or st.get("t", -1.0) >= max(hit) + 0.5
             rej = st.get("packets", st.get("rx", {})).get("rejected", {})
             for r, n in rej.items():
                 rejected[r] = rejected.get(r, 0) + n
@@ -425,23 +455,28 @@ def print_table(doc: dict[str, Any]) -> None:
 
 
 def rejudge(out: Path, profile: Path | None) -> int:
-    """Judge a finished soak again from OUT/soak_state.json and its files (``--profile`` for other bounds)."""
+    """Judge a finished soak again from OUT/soak_state.json and its files (``--profile``: other bounds)."""
+    from dataclasses import replace
     from types import SimpleNamespace
 
     from common.config import load
-    from common.soak import load_profile, schedule
+    from common.soak import load_profile, profile_from_toml, schedule
     from teleop.stats import write_json
 
     st = json.loads((out / "soak_state.json").read_text())
     a = st["args"]
     cfg = load(a["config"])
-    prof = load_profile(profile or Path(a["profile"]), {"m2s": cfg.channel.m2s, "s2m": cfg.channel.s2m})
+    base = {"m2s": cfg.channel.m2s, "s2m": cfg.channel.s2m}
+    # the phases that ran (as read at the start); another profile contributes only its [bounds]
+    prof = profile_from_toml(st["profile_text"], base, a["profile"])
+    if profile is not None:
+        prof = replace(prof, bounds=load_profile(profile, base).bounds)
     insts = []
     for d in st["instances"]:
         i = SimpleNamespace(
             name=d["name"],
             n=d["instance"],
-            out=Path(d["out"]),
+            out=out / d["rel_out"],  # re-rooted: the folder may have moved since
             started_t=d["started_t"],
             killed_t=d["killed_t"],
             ended_t=d["ended_t"],

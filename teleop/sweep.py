@@ -83,6 +83,10 @@ def axes_from(args: argparse.Namespace) -> list[Axis]:
     names = [a.name for a in axes]
     if len(set(names)) != len(names):
         raise ValueError(f"an axis is given twice: {names}")
+    keys = [k for a in axes for k in a.keys]
+    twice = sorted({k for k in keys if keys.count(k) > 1})
+    if twice:
+        raise ValueError(f"{', '.join(twice)}: set by two axes (e.g. --delay-mean and --set of the same key)")
     return axes
 
 

@@ -51,8 +51,8 @@ class IOThread:
             fn, args = self._q.get()
             try:
                 fn(*args)
-            except (OSError, ValueError) as err:  # a full disk is reported at the end, not a dead thread
-                self.errors.append(f"{getattr(fn, '__qualname__', fn)}: {err}")
+            except Exception as err:  # a full disk is reported at the end, never a dead thread
+                self.errors.append(f"{getattr(fn, '__qualname__', fn)}: {type(err).__name__}: {err}")
 
 
 class TraceWriter:
@@ -101,8 +101,8 @@ class TraceWriter:
     def sync(self) -> None:
         """Flush and wait until the IO thread has written everything (before reading the file back)."""
         self.flush()
-        if self.io is not None:
-            self.io.sync()
+        if self.io is not None and not self.io.sync():
+            self.io.errors.append(f"{self.path.name}: the IO thread did not finish writing within 30 s")
 
     def close(self) -> None:
         self.sync()

@@ -71,8 +71,9 @@ def test_killed_processes_came_back_and_the_others_rode_it_out(default_soak) -> 
     master = next(i for i in doc["instances"] if i["name"] == "master")
     assert master["exit"] == "exit code 0" and master["killed_t"] is None
     kill_phases = [p for p in doc["phases"] if any(f.startswith("kill") for f in p["faults"])]
-    for p in kill_phases:  # the master's loop never stopped: it ran (nearly) every tick of both kill phases
-        assert p["master"]["ticks"] > 0.95 * p["master"]["ticks_due"], p["master"]
+    for p in kill_phases:  # the master's loop never stopped: every tick of both kill phases ran, or was
+        m = p["master"]  # skipped by the overrun policy with the clock kept (a busy machine skips some)
+        assert m["ticks"] + m["skipped"] >= m["ticks_due"] - 2 and m["ticks"] > 0.8 * m["ticks_due"], m
         assert p["master"]["watchdog_trips"] >= 1  # and it noticed: force reflection off, then back
 
 
@@ -109,7 +110,17 @@ def test_memory_was_sampled_and_the_recording_holds_the_soak(default_soak) -> No
         if not ch.is_static:
             paths[ch.entity_path] = paths.get(ch.entity_path, 0) + ch.to_record_batch().num_rows
     assert paths.get("/soak/events", 0) >= 9  # one text log entry per phase at least
-    assert paths["/x/slave"] > 55_000  # both slave instances' rows
+    # both slave instances' rows: as many as their trace files hold, but for the one batch of each
+    # stream that the killed instance lost (its .rrd and its trace lose their last batches independently)
+    ticks = sum(i["ticks"] for i in _slave_ticks(out))
+    assert ticks > 50_000 and abs(paths["/x/slave"] - ticks) <= 400, (paths["/x/slave"], ticks)
+
+
+def _slave_ticks(out: Path) -> list[dict]:
+    from teleop.sideproc import load_side_trace
+
+    dirs = [out, *sorted((out / "restarts").glob("slave-*"))]
+    return [{"dir": d, "ticks": len(load_side_trace(d, "slave")["k"])} for d in dirs]
 
 
 def test_a_bad_profile_stops_the_soak_before_anything_starts(tmp_path: Path) -> None:
@@ -130,11 +141,13 @@ def test_a_soak_fails_on_a_violated_bound_and_on_an_unexpected_death(tmp_path: P
     first = json.loads((tmp_path / "a" / "soak.json").read_text())
     assert r.returncode in (0, 1) and first["phases"][0]["slave_impedance_rmse_m"] < 0.005
     # the same files judged again against an impossible tracking bound must fail, naming it
-    strict = tmp_path / "strict.toml"
-    strict.write_text("[bounds]\nslave_impedance_rmse_m = 1e-9\n" + short.read_text())
-    r = subprocess.run([*TELEOP, "soak", "--rejudge", str(tmp_path / "a"), "--profile", str(strict)], cwd=ROOT,
+    strict = tmp_path / "strict.toml"  # its phase list is ignored: only its bounds count
+    strict.write_text("[bounds]\nslave_impedance_rmse_m = 1e-9\n[[phase]]\nname = 'other'\nduration_s = 99\n")
+    (tmp_path / "a").rename(tmp_path / "moved")  # the judge finds the files where they are now
+    r = subprocess.run([*TELEOP, "soak", "--rejudge", str(tmp_path / "moved"), "--profile", str(strict)], cwd=ROOT,
                        capture_output=True, text=True, timeout=200)  # fmt: skip
-    doc = json.loads((tmp_path / "a" / "soak.json").read_text())
+    doc = json.loads((tmp_path / "moved" / "soak.json").read_text())
+    assert [p["name"] for p in doc["phases"]] == ["short"]
     assert r.returncode == 1 and doc["verdict"] == "fail", r.stderr
     assert any("slave impedance RMSE" in v for v in doc["violations"]), doc["violations"]
     assert doc["phases"][0]["slave_impedance_rmse_m"] == first["phases"][0]["slave_impedance_rmse_m"]

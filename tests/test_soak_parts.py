@@ -35,7 +35,7 @@ def test_the_schedule_cycles_ramps_and_places_faults() -> None:
     assert [s.phase.name for s in slots[:9]] == [s.phase.name for s in slots[9:18]]
     assert slots[-1].t1 == 130.0 and slots[-1].t1 - slots[-1].t0 == 2.0  # the ramp phase, cut short
     ramp = [a.link["m2s"]["delay"]["mean"] for a in actions if a.kind == "link" and a.slot == 1]
-    assert ramp[0] == pytest.approx(0.1) and ramp[-1] < 0.5 and np.all(np.diff(ramp) > 0)
+    assert ramp[0] == pytest.approx(0.1) and ramp[-1] == pytest.approx(0.5) and np.all(np.diff(ramp) > 0)
     kills = [(a.t, a.kind, a.target) for a in actions if a.kind in ("kill", "restart")]
     assert kills[:4] == [(42.0, "kill", "channel"), (43.0, "restart", "channel"),
                          (50.0, "kill", "slave"), (51.0, "restart", "slave")]  # fmt: skip
@@ -52,6 +52,16 @@ def test_the_schedule_cycles_ramps_and_places_faults() -> None:
         ("[[phase]]\nduration_s = 4\nfault = [{ kind = 'kill', target = 'slave', at_s = 3.5 }]", "fault[0]: ends"),
         ("[[phase]]\nduration_s = 4\nramp = [{ key = 'delay.mean', start = 0.1, end = -1 }]", "ramp[0]"),
         ("[bounds]\nlateness_p99_us = 0\n[[phase]]\nduration_s = 1", "bounds.lateness_p99_us"),
+        (
+            "[[phase]]\nduration_s = 6\nfault = [{ kind = 'kill', target = 'channel', at_s = 1, restart_after_s = 3 },"
+            " { kind = 'kill', target = 'channel', at_s = 2 }]",
+            "fault[1]: overlaps fault[0]",
+        ),
+        (
+            "[[phase]]\nduration_s = 4\nboth = { delay = { model = 'uniform', low = 0.0, high = 1.0 } }\n"
+            "ramp = [{ key = 'delay.low', start = 0.0, end = 0.6 }, { key = 'delay.high', start = 1.0, end = 0.5 }]",
+            "low/high",  # each ramp alone is valid; together they cross
+        ),
         ("name = 'x'", "at least one [[phase]]"),
         ("[[phase]\n", "not valid TOML"),
     ],
@@ -97,7 +107,7 @@ def test_each_hostile_packet_is_rejected_for_its_reason(reason: str) -> None:
     for _ in range(50):
         rx = Receiver(KIND_MASTER, tag, 1e-3)
         z = (0.0, 0.0)
-        assert rx.offer(encode(StateMsg(KIND_MASTER, 20_000, 20.0, z, z, z, z, z, z, z, tag)), 20.1)
-        assert not rx.offer(craft(reason, rng, KIND_MASTER, tag, 20.2, 1e-3), 20.2)
+        assert rx.offer(encode(StateMsg(KIND_MASTER, 30_000, 30.0, z, z, z, z, z, z, z, tag)), 30.1)
+        assert not rx.offer(craft(reason, rng, KIND_MASTER, tag, 30.2, 1e-3), 30.2)
         assert rx.rejected == {reason: 1}, reason
-        assert rx.latest.seq == 20_000
+        assert rx.latest.seq == 30_000 and rx.delay_log == [(30_000, pytest.approx(0.1))]  # none logged

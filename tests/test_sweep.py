@@ -27,7 +27,8 @@ def test_value_specs() -> None:
     assert parse_values("0:0.5:11", "x")[1] == 0.05 and len(parse_values("0:0.5:11", "x")) == 11
     assert parse_values("0.1,0.2", "x") == (0.1, 0.2) and parse_values("3", "x") == (3,)
     assert parse_values("fifo,independent", "x") == ("fifo", "independent")
-    for bad in ("0:1:x", "0:1:0", "", "1,,2"):
+    assert parse_values("0:1e-9:4", "x")[1] == pytest.approx(3.333333333333e-10, rel=1e-12)
+    for bad in ("0:1:x", "0:1:0", "", "1,,2", "0.1,0.1", "1:1:3"):
         with pytest.raises(ValueError):
             parse_values(bad, "--delay-mean")
 
@@ -122,6 +123,9 @@ def test_a_bad_grid_is_refused_before_anything_runs(tmp_path: Path) -> None:
     r = subprocess.run([*TELEOP, "sweep", "--set", "channel.m2s.loss=0:2:3", "--out", str(tmp_path / "x")], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)  # fmt: skip
     assert r.returncode == 2 and "channel.m2s.loss" in r.stderr and not (tmp_path / "x").exists()
+    both = ["--delay-mean", "0.1,0.2", "--set", "channel.m2s.delay.mean=0.3", "--out", str(tmp_path / "y")]
+    r = subprocess.run([*TELEOP, "sweep", *both], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "set by two axes" in r.stderr, r.stderr
 
 
 def test_a_dask_cluster_gives_the_same_rows(local_sweep: Path, tmp_path: Path) -> None:
