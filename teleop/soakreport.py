@@ -468,7 +468,8 @@ def rejudge(out: Path, profile: Path | None) -> int:
     cfg = load(a["config"])
     base = {"m2s": cfg.channel.m2s, "s2m": cfg.channel.s2m}
     # the phases that ran (as read at the start); another profile contributes only its [bounds]
-    prof = profile_from_toml(st["profile_text"], base, a["profile"])
+    text = st.get("profile_text") or Path(a["profile"]).read_text(encoding="utf-8")  # older state files
+    prof = profile_from_toml(text, base, a["profile"])
     if profile is not None:
         prof = replace(prof, bounds=load_profile(profile, base).bounds)
     insts = []
@@ -476,7 +477,7 @@ def rejudge(out: Path, profile: Path | None) -> int:
         i = SimpleNamespace(
             name=d["name"],
             n=d["instance"],
-            out=out / d["rel_out"],  # re-rooted: the folder may have moved since
+            out=out / d["rel_out"] if "rel_out" in d else Path(d["out"]),  # re-rooted: the folder may have moved
             started_t=d["started_t"],
             killed_t=d["killed_t"],
             ended_t=d["ended_t"],
