@@ -218,7 +218,8 @@ def judge(soak: Soak, slots: list[Slot], interrupted: bool) -> dict[str, Any]:
                       "restarted_t": restarted, "recovered_t": back,
                       "outage_s": None if back is None else back - inst.killed_t})  # fmt: skip
     for k in kills:
-        k["detected_s"] = _detections(soak, k)
+        later = [j["killed_t"] for j in kills if j["name"] == k["name"] and j["killed_t"] > k["killed_t"]]
+        k["detected_s"] = _detections(soak, k, min(later, default=float("inf")))
         for who, dt_ in k["detected_s"].items():
             if dt_ is None or dt_ > b.detect_s:
                 late = "never" if dt_ is None else f"after {dt_:.2f} s"
@@ -322,11 +323,13 @@ def _machine(soak: Soak, slot: Slot) -> dict[str, Any]:
             "steal_pct": round(100.0 * (m[b][2] - m[a][2]) / total, 2) if total > 0 else None}  # fmt: skip
 
 
-def _detections(soak: Soak, kill: dict[str, Any]) -> dict[str, float | None]:
+def _detections(soak: Soak, kill: dict[str, Any], until: float) -> dict[str, float | None]:
     """How long each process alive at a kill took to log the victim as gone (liveliness) [s].
 
     From the observer's final events, or from the newest events in its last checkpoint; an
-    observer whose record ends less than 2 s after the kill (itself killed) is not judged.
+    observer whose record ends less than 2 s after the kill (itself killed), or whose kept
+    events do not reach back to the kill, is not judged. Events from ``until`` on (the victim's
+    next kill) belong to another kill.
     """
     out: dict[str, float | None] = {}
     t_kill = kill["killed_t"]
@@ -336,13 +339,19 @@ def _detections(soak: Soak, kill: dict[str, Any]) -> dict[str, float | None]:
             continue
         st = _stats(inst)
         events = st.get("events", [])
-        hit = [e["t"] for e in events if e.get("t") is not None and e["t"] >= t_kill - 0.05
+        hit = [e["t"] for e in events if e.get("t") is not None and t_kill - 0.05 <= e["t"] < until
                and e.get("text", "").startswith(f"{kill['name']} gone")]  # fmt: skip
         if hit:
             out[f"{inst.name}-{inst.n}"] = round(min(hit) - t_kill, 4)
-        elif st["_final"] or (events and events[-1].get("t", -1) is not None and events[-1]["t"] > t_kill):
+        elif st["_final"] or _covers(events, t_kill):
             out[f"{inst.name}-{inst.n}"] = None  # its record covers the kill and has no such event
     return out
+
+
+def _covers(events: list[dict[str, Any]], t: float) -> bool:
+    """Whether a checkpoint's newest events span run time ``t`` (older ones may have dropped out)."""
+    ts = [e["t"] for e in events if e.get("t") is not None]
+    return bool(ts) and min(ts) <= t < max(ts)
 
 
 def _linkdict(params: Any) -> dict[str, Any]:
