@@ -30,7 +30,7 @@ from common.impedance import ideal_error_trajectory
 from common.lockstep import SimResult
 
 
-def _rms_norm(v: np.ndarray) -> float:
+def rms_norm(v: np.ndarray) -> float:
     if len(v) == 0:
         return float("nan")
     return float(np.sqrt(np.mean(np.sum(v * v, axis=1))))
@@ -77,15 +77,15 @@ def compute(cfg: Config, r: SimResult) -> dict[str, Any]:
     m, s = r.master, r.slave
     has_dob = r.controller in ("anfis-dob", "dob")
     out: dict[str, Any] = {
-        "slave_impedance_rmse_m": _rms_norm(impedance_error(cfg, s, r.xd, r.dxd, r.t)),
-        "master_impedance_rmse_m": _rms_norm(impedance_error(cfg, m, r.xd, r.dxd, r.t)),
-        "master_slave_rmse_m": _rms_norm(m["x"] - s["x"]),
-        "slave_path_rmse_m": _rms_norm(s["x"] - r.xd),
-        "force_rmse_n": _rms_norm(m["f_coupling"] - s["f_ext"]),
-        "dob_rmse_nm": _rms_norm(s["d_hat"] - s["d_true"]) if has_dob else None,
-        "master_dob_rmse_nm": _rms_norm(m["d_hat"] - m["d_true"]) if has_dob else None,
-        "master_tau_rms_nm": _rms_norm(m["tau"]),
-        "slave_tau_rms_nm": _rms_norm(s["tau"]),
+        "slave_impedance_rmse_m": rms_norm(impedance_error(cfg, s, r.xd, r.dxd, r.t)),
+        "master_impedance_rmse_m": rms_norm(impedance_error(cfg, m, r.xd, r.dxd, r.t)),
+        "master_slave_rmse_m": rms_norm(m["x"] - s["x"]),
+        "slave_path_rmse_m": rms_norm(s["x"] - r.xd),
+        "force_rmse_n": rms_norm(m["f_coupling"] - s["f_ext"]),
+        "dob_rmse_nm": rms_norm(s["d_hat"] - s["d_true"]) if has_dob else None,
+        "master_dob_rmse_nm": rms_norm(m["d_hat"] - m["d_true"]) if has_dob else None,
+        "master_tau_rms_nm": rms_norm(m["tau"]),
+        "slave_tau_rms_nm": rms_norm(s["tau"]),
         "master_weight_norm_final": float(m["w_norm"][-1]) if r.steps else None,
         "slave_weight_norm_final": float(s["w_norm"][-1]) if r.steps else None,
         "diverged": r.diverged,

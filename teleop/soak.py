@@ -155,7 +155,8 @@ class Hostile(threading.Thread):
 class Soak:
     """The supervisor: children, the schedule, the samples."""
 
-    def __init__(self, cfg: Config, profile: Profile, args: argparse.Namespace, run_id: str, launch: Launch) -> None:
+    def __init__(self, cfg: Config, profile: Profile, args: argparse.Namespace, run_id: str, launch: Launch,
+                 profile_text: str = "") -> None:  # fmt: skip
         self.cfg, self.profile, self.args, self.run_id, self.launch = cfg, profile, args, run_id, launch
         self.out: Path = args.out
         self.t0 = 0.0
@@ -168,7 +169,7 @@ class Soak:
         self.hostile_sent: list[dict[str, Any]] = []
         self.link: dict[str, Any] | None = None
         self.slots: list[Slot] = []
-        self.profile_text = ""  # the profile as read at the start (soak_state.json keeps it for --rejudge)
+        self.profile_text = profile_text  # the profile as read at the start (soak_state.json keeps it for --rejudge)
         self.slot = -1
         self.link_resend = False
         self.failure: str | None = None
@@ -363,8 +364,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
                 print(f"teleop soak: {err}", file=sys.stderr)
                 return 2 if isinstance(err, ValueError) else 1
         launch = Launch(args, run_id, mode, grpc_url)
-        soak = Soak(cfg, profile, args, run_id, launch)
-        soak.profile_text = profile_text
+        soak = Soak(cfg, profile, args, run_id, launch, profile_text)
         try:
             interrupted = _run(soak, slots, actions)
         finally:

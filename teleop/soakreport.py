@@ -26,10 +26,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from common.config import to_dict
 from common.hostile import REASONS
 from common.ledger import CAUSES, classify
 from common.lockstep import split_columns
-from common.metrics import impedance_error
+from common.metrics import impedance_error, rms_norm
 from common.soak import Slot, link_summary
 from teleop.sideproc import load_side_trace
 from teleop.stats import summary
@@ -42,10 +43,6 @@ if TYPE_CHECKING:
 NATURAL = ("bad_magic", "bad_version", "bad_checksum", "stale", "duplicate")
 BURST_GAP_S = 200e-6  # a packet due within this of the one before it is released behind it [s]
 RECORD_BATCH = 200  # records per trace batch (teleop.tracefile's default)
-
-
-def _rms(e: np.ndarray) -> float | None:
-    return float(np.sqrt(np.mean(np.sum(e * e, axis=1)))) if len(e) else None
 
 
 def _stats(inst: Instance) -> dict[str, Any]:
@@ -116,7 +113,7 @@ def _impedance(cfg: Any, sides: Sides, t0: float, t1: float) -> float | None:
         side = split_columns(tr["rows"][m])
         refs = tr["refs"][m]
         errs.append(impedance_error(cfg, side, refs[:, :2], refs[:, 2:], tr["k"][m] * cfg.sim.dt))
-    return _rms(np.concatenate(errs)) if errs else None
+    return rms_norm(np.concatenate(errs)) if errs else None
 
 
 def _channel(soak: Soak) -> dict[str, list[tuple[Instance, dict[str, np.ndarray], dict[str, np.ndarray]]]]:
@@ -236,7 +233,7 @@ def judge(soak: Soak, slots: list[Slot], interrupted: bool) -> dict[str, Any]:
     for s in slots:
         killed_here = {f.target for f in s.phase.faults if f.kind == "kill" and s.t0 + f.end_s <= s.t1}
         row: dict[str, Any] = {"index": s.index, "name": s.phase.name, "t0": s.t0, "t1": s.t1,
-                               "link_m2s": link_summary({d: _linkdict(s.phase.link[d]) for d in ("m2s", "s2m")}),
+                               "link_m2s": link_summary({d: to_dict(s.phase.link[d]) for d in ("m2s", "s2m")}),
                                "faults": [f"{f.kind} {f.target}" for f in s.phase.faults]}  # fmt: skip
         v: list[str] = []
         for role in ("master", "slave"):
@@ -352,12 +349,6 @@ def _covers(events: list[dict[str, Any]], t: float) -> bool:
     """Whether a checkpoint's newest events span run time ``t`` (older ones may have dropped out)."""
     ts = [e["t"] for e in events if e.get("t") is not None]
     return bool(ts) and min(ts) <= t < max(ts)
-
-
-def _linkdict(params: Any) -> dict[str, Any]:
-    from common.config import to_dict
-
-    return to_dict(params)
 
 
 def _ledger(soak: Soak, sides: Sides, ch: dict[str, list], windows: list, dt: float, end: float) -> dict[str, Any]:
