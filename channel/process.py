@@ -51,6 +51,7 @@ from teleop.zsession import open_session, publisher, zenoh_config
 _SEQ = struct.Struct("<Q")
 DIRECTIONS = ("m2s", "s2m")
 # ``cause`` column of the fate traces: 0 delivered, else the index of the drop cause in CAUSES.
+PROBE_ROUNDS = 3  # origin queries (0.3 s each) before a channel whose sides are up fixes a new origin
 FATE_COLUMNS = ("seq", "arrival_s", "delay_s", "cause", "corrupted")
 
 
@@ -180,9 +181,18 @@ class ChannelProcess:
             self._origin_due = True  # decided in the loop thread: it may have to ask the sides first
 
     def _decide_origin(self, session: zenoh.Session) -> None:
-        """Both sides are up and there is no origin: adopt theirs if they have one, else fix it."""
+        """Both sides are up and there is no origin: adopt theirs if they have one, else fix it.
+
+        A side's liveliness token can reach a restarted router before its origin queryable
+        does (seen once the sides reconnected within 250 ms), so ask a few times before
+        concluding that nobody has an origin; no packet is delivered before one exists anyway.
+        """
         self._origin_due = False
-        found = origin.probe(session, self.run_id)
+        found = None
+        for _ in range(PROBE_ROUNDS):
+            found = origin.probe(session, self.run_id, timeout_s=0.3)
+            if found is not None or self.stop.is_set():
+                break
         if found is not None:
             self.clock = RunClock(found)
             self.t0 = found
