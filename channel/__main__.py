@@ -2,6 +2,7 @@
 
 import sys
 
+import teleop  # noqa: F401  (before numpy: one BLAS thread, see teleop/__init__)
 from channel.process import main
 
 sys.exit(main())

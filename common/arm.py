@@ -1,8 +1,10 @@
 """Planar 2-link arm with point masses at the link ends (SPEC section 2).
 
-Everything is plain-Python scalar arithmetic on tuples: on 2x2 matrices this
-is several times faster than numpy, whose per-call overhead (~1 us) would
-dominate a 1 kHz loop. Conventions used throughout ``common``:
+Everything is scalar arithmetic on tuples, compiled by ``common.jit.kernel``
+(and still plain Python without numba): on 2x2 matrices numpy's per-call
+overhead (~1 us) would dominate a 1 kHz loop. The functions take ``Arm``,
+the kernel view of ``ArmParams`` (``ArmParams.k``). Conventions used
+throughout ``common``:
 
 - ``Vec2`` is ``(a1, a2)``; ``Mat2`` is row-major ``(a11, a12, a21, a22)``.
 - Joint angles ``q`` [rad], velocities ``dq`` [rad/s], accelerations ``ddq``
@@ -20,6 +22,8 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 from typing import NamedTuple
+
+from common.jit import kernel
 
 Vec2 = tuple[float, float]
 Mat2 = tuple[float, float, float, float]
@@ -43,15 +47,32 @@ class ArmParams:
             raise ValueError(f"g: must be >= 0, got {self.g!r}")
 
     @cached_property
-    def coeffs(self) -> tuple[float, float, float, float, float]:
-        """Constant products used by the dynamics: (m1+m2) l1^2, m2 l2^2, m2 l1 l2,
-        (m1+m2) l1 g, m2 l2 g."""
+    def k(self) -> Arm:
+        """The kernel view, with the constant products of the dynamics."""
         m12 = self.m1 + self.m2
-        return (m12 * self.l1 * self.l1, self.m2 * self.l2 * self.l2, self.m2 * self.l1 * self.l2,
-                m12 * self.l1 * self.g, self.m2 * self.l2 * self.g)  # fmt: skip
+        return Arm(self.m1, self.m2, self.l1, self.l2, self.g,
+                   m12 * self.l1 * self.l1, self.m2 * self.l2 * self.l2, self.m2 * self.l1 * self.l2,
+                   m12 * self.l1 * self.g, self.m2 * self.l2 * self.g)  # fmt: skip
 
 
-def mass_matrix(p: ArmParams, q: Vec2) -> Mat2:
+class Arm(NamedTuple):
+    """``ArmParams`` as the kernels take it: the parameters, then (m1+m2) l1^2, m2 l2^2,
+    m2 l1 l2, (m1+m2) l1 g, m2 l2 g."""
+
+    m1: float
+    m2: float
+    l1: float
+    l2: float
+    g: float
+    a: float
+    b: float
+    c: float
+    ga: float
+    gb: float
+
+
+@kernel
+def mass_matrix(p: Arm, q: Vec2) -> Mat2:
     """Inertia matrix M(q), shape (2, 2) row-major [kg m^2]. ``q``: (2,) [rad]."""
     c2 = math.cos(q[1])
     m22 = p.m2 * p.l2 * p.l2
@@ -60,42 +81,49 @@ def mass_matrix(p: ArmParams, q: Vec2) -> Mat2:
     return (m11, m12, m12, m22)
 
 
-def coriolis(p: ArmParams, q: Vec2, dq: Vec2) -> Mat2:
+@kernel
+def coriolis(p: Arm, q: Vec2, dq: Vec2) -> Mat2:
     """Coriolis/centrifugal matrix C(q, dq), (2, 2) [kg m^2/s]; dM/dt - 2C is skew."""
     h = -p.m2 * p.l1 * p.l2 * math.sin(q[1])
     return (h * dq[1], h * (dq[0] + dq[1]), -h * dq[0], 0.0)
 
 
-def gravity(p: ArmParams, q: Vec2) -> Vec2:
+@kernel
+def gravity(p: Arm, q: Vec2) -> Vec2:
     """Gravity torque G(q), (2,) [N m]; G = dV/dq with V from ``potential_energy``."""
     c12 = math.cos(q[0] + q[1])
     g2 = p.m2 * p.l2 * p.g * c12
     return ((p.m1 + p.m2) * p.l1 * p.g * math.cos(q[0]) + g2, g2)
 
 
-def potential_energy(p: ArmParams, q: Vec2) -> float:
+@kernel
+def potential_energy(p: Arm, q: Vec2) -> float:
     """Gravitational potential V(q) [J], zero at the shoulder height."""
     return (p.m1 + p.m2) * p.g * p.l1 * math.sin(q[0]) + p.m2 * p.g * p.l2 * math.sin(q[0] + q[1])
 
 
-def kinetic_energy(p: ArmParams, q: Vec2, dq: Vec2) -> float:
+@kernel
+def kinetic_energy(p: Arm, q: Vec2, dq: Vec2) -> float:
     """Kinetic energy 0.5 dq^T M dq [J]."""
     m = mass_matrix(p, q)
     return 0.5 * (m[0] * dq[0] * dq[0] + 2.0 * m[1] * dq[0] * dq[1] + m[3] * dq[1] * dq[1])
 
 
-def forward_kinematics(p: ArmParams, q: Vec2) -> Vec2:
+@kernel
+def forward_kinematics(p: Arm, q: Vec2) -> Vec2:
     """End-effector position x(q), (2,) [m]."""
     q12 = q[0] + q[1]
     return (p.l1 * math.cos(q[0]) + p.l2 * math.cos(q12), p.l1 * math.sin(q[0]) + p.l2 * math.sin(q12))
 
 
-def elbow_position(p: ArmParams, q: Vec2) -> Vec2:
+@kernel
+def elbow_position(p: Arm, q: Vec2) -> Vec2:
     """Elbow (first point mass) position, (2,) [m]."""
     return (p.l1 * math.cos(q[0]), p.l1 * math.sin(q[0]))
 
 
-def jacobian(p: ArmParams, q: Vec2) -> Mat2:
+@kernel
+def jacobian(p: Arm, q: Vec2) -> Mat2:
     """End-effector Jacobian J(q) = dx/dq, (2, 2) [m/rad]."""
     q12 = q[0] + q[1]
     s12, c12 = math.sin(q12), math.cos(q12)
@@ -107,7 +135,8 @@ def jacobian(p: ArmParams, q: Vec2) -> Mat2:
     )
 
 
-def jacobian_dot(p: ArmParams, q: Vec2, dq: Vec2) -> Mat2:
+@kernel
+def jacobian_dot(p: Arm, q: Vec2, dq: Vec2) -> Mat2:
     """Time derivative dJ/dt at (q, dq), (2, 2) [m/(rad s)]."""
     q12 = q[0] + q[1]
     w12 = dq[0] + dq[1]
@@ -120,14 +149,15 @@ def jacobian_dot(p: ArmParams, q: Vec2, dq: Vec2) -> Mat2:
     )
 
 
-def forward_dynamics(p: ArmParams, q: Vec2, dq: Vec2, tau_total: Vec2) -> Vec2:
+@kernel
+def forward_dynamics(p: Arm, q: Vec2, dq: Vec2, tau_total: Vec2) -> Vec2:
     """Joint acceleration ddq [rad/s^2] from M ddq = tau_total - C dq - G.
 
     ``tau_total``: (2,) [N m], every generalized force acting on the joints
     (actuator torque, J^T f_ext, disturbance, hydrodynamics). One pass of
     trigonometry for M, C and G, since this runs four times per RK4 step.
     """
-    a, b, c, ga, gb = p.coeffs
+    a, b, c, ga, gb = p.a, p.b, p.c, p.ga, p.gb
     s2, c2 = math.sin(q[1]), math.cos(q[1])
     m12 = b + c * c2
     m11 = a + b + 2.0 * c * c2
@@ -158,9 +188,10 @@ class ArmTerms(NamedTuple):
     G: Vec2
 
 
-def terms(p: ArmParams, q: Vec2, dq: Vec2) -> ArmTerms:
+@kernel
+def terms(p: Arm, q: Vec2, dq: Vec2) -> ArmTerms:
     """Kinematic and dynamic terms of arm ``p`` at ``q`` [rad], ``dq`` [rad/s]."""
-    a, b, c, ga, gb = p.coeffs
+    a, b, c, ga, gb = p.a, p.b, p.c, p.ga, p.gb
     s1, c1 = math.sin(q[0]), math.cos(q[0])
     s2, c2 = math.sin(q[1]), math.cos(q[1])
     q12 = q[0] + q[1]
@@ -174,23 +205,25 @@ def terms(p: ArmParams, q: Vec2, dq: Vec2) -> ArmTerms:
     h = -c * s2
     g2 = gb * c12
     return ArmTerms(
-        q=q,
-        x=(l1 * c1 + l2 * c12, l1 * s1 + l2 * s12),
-        dx=(j[0] * dq1 + j[1] * dq2, j[2] * dq1 + j[3] * dq2),
-        J=j,
-        dJ=dj,
-        M=(a + b + 2.0 * c * c2, m12, m12, b),
-        Cdq=(h * (2.0 * dq1 + dq2) * dq2, -h * dq1 * dq1),
-        CTdq=(0.0, h * dq1 * w12),
-        G=(ga * c1 + g2, g2),
+        q,
+        (l1 * c1 + l2 * c12, l1 * s1 + l2 * s12),  # x
+        (j[0] * dq1 + j[1] * dq2, j[2] * dq1 + j[3] * dq2),  # dx
+        j,
+        dj,
+        (a + b + 2.0 * c * c2, m12, m12, b),  # M
+        (h * (2.0 * dq1 + dq2) * dq2, -h * dq1 * dq1),  # Cdq
+        (0.0, h * dq1 * w12),  # CTdq
+        (ga * c1 + g2, g2),  # G
     )
 
 
+@kernel
 def task_velocity(j: Mat2, dq: Vec2) -> Vec2:
     """dx = J dq, (2,) [m/s]."""
     return (j[0] * dq[0] + j[1] * dq[1], j[2] * dq[0] + j[3] * dq[1])
 
 
+@kernel
 def task_acceleration(j: Mat2, dj: Mat2, dq: Vec2, ddq: Vec2) -> Vec2:
     """ddx = J ddq + dJ dq, (2,) [m/s^2]."""
     return (
@@ -199,16 +232,19 @@ def task_acceleration(j: Mat2, dj: Mat2, dq: Vec2, ddq: Vec2) -> Vec2:
     )
 
 
+@kernel
 def transpose_times(a: Mat2, v: Vec2) -> Vec2:
     """A^T v for a row-major 2x2 ``a`` (used for J^T f)."""
     return (a[0] * v[0] + a[2] * v[1], a[1] * v[0] + a[3] * v[1])
 
 
+@kernel
 def mat_times(a: Mat2, v: Vec2) -> Vec2:
     """A v for a row-major 2x2 ``a``."""
     return (a[0] * v[0] + a[1] * v[1], a[2] * v[0] + a[3] * v[1])
 
 
+@kernel
 def solve(a: Mat2, b: Vec2) -> Vec2:
     """Solve A y = b for a row-major 2x2 ``a`` (Cramer's rule).
 

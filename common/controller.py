@@ -17,6 +17,9 @@ The law, with e = x - x_d::
     a_x     = ddx_d + H^-1 (f_ext - B de - K e)
     ddq_cmd = J^-1 (a_x - dJ dq)
     tau     = M_hat ddq_cmd + C_hat dq + G_hat - J^T f_ext - J^T F_comp - d_hat
+
+The law and its parts are kernels (``common.jit``) on ``CtrlK`` parameters and
+a ``CtrlState`` of arrays; ``ImpedanceController`` is a handle on both.
 """
 
 from __future__ import annotations
@@ -24,10 +27,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from common.arm import ArmParams, ArmTerms, Mat2, Vec2, mat_times, terms, transpose_times
-from common.dob import DisturbanceObserver, DobParams
-from common.fuzzy import AdaptiveBasis, AdaptiveParams, Vec4
-from common.impedance import IdealResponse, ImpedanceParams
+import numpy as np
+
+from common.arm import Arm, ArmParams, ArmTerms, Mat2, Vec2, mat_times, terms, transpose_times
+from common.dob import DobK, DobParams, dob_applied, dob_estimate, dob_hold, dob_params, dob_state
+from common.fuzzy import AdaptiveParams, BasisK, BasisState, Vec4, basis_adapt, basis_output, basis_params, basis_state
+from common.impedance import IdealK, Impedance, ImpedanceParams, ideal_coefficients, ideal_step, impedance_command
+from common.jit import kernel
 
 CONTROLLERS = ("anfis-dob", "anfis", "dob", "rbf", "pid", "nominal")
 
@@ -69,109 +75,182 @@ class ControlOutput(NamedTuple):
     w_norm: float  # |W|_F of the adaptive network [N] (0 without one)
 
 
-def _solve_damped(a: Mat2, b: Vec2, eps: float = 1e-4) -> Vec2:
-    """A^-1 b, or a damped least-squares solution near a singularity."""
+class PidK(NamedTuple):
+    """PID gains (2,) each, the integral's limit [m s], dt [s] and the ideal response's coefficients."""
+
+    kp: Vec2
+    ki: Vec2
+    kd: Vec2
+    integral_limit: float
+    dt: float
+    ideal: IdealK
+
+
+class CtrlK(NamedTuple):
+    """The kernel view of one controller: the nominal model, the impedance, and which compensators."""
+
+    nominal: Arm
+    imp: Impedance
+    has_net: bool
+    net: BasisK
+    has_dob: bool
+    dob: DobK
+    is_pid: bool
+    pid: PidK
+
+
+class CtrlState(NamedTuple):
+    """The controller's memory: network rules, observer state, and ``pid`` (see its layout)."""
+
+    net: BasisState
+    dob: np.ndarray
+    pid: np.ndarray
+
+
+# Layout of CtrlState.pid: the PID's ideal response (started at the first tick) and
+# integral, and the last task force f_ext [N] (held over a missed period).
+HAS_IDEAL, IDEAL_E, IDEAL_DE, INTEGRAL, LAST_F, PID_STATE = 0, 1, 3, 5, 7, 9
+
+
+def controller_params(name: str, nominal: ArmParams, params: ControllerParams, dt: float) -> tuple[CtrlK, CtrlState]:
+    """Validate ``name`` and pack the controller's parameters and initial state."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"controller: must be one of {', '.join(CONTROLLERS)}, got {name!r}")
+    net_params = params.rbf if name == "rbf" else params.anfis
+    has_net = name in ("anfis-dob", "anfis", "rbf")
+    p = params.pid
+    pid = PidK(p.kp, p.ki, p.kd, p.integral_limit, dt, ideal_coefficients(params.impedance, dt))
+    k = CtrlK(nominal.k, params.impedance.k, has_net, basis_params(net_params, params.impedance, dt, name != "rbf"),
+              name in ("anfis-dob", "dob"), dob_params(params.dob, dt), name == "pid", pid)  # fmt: skip
+    st = CtrlState(
+        basis_state(net_params if has_net else AdaptiveParams(max_rules=1)), dob_state(), np.zeros(PID_STATE)
+    )
+    return k, st
+
+
+@kernel
+def _solve_damped(a: Mat2, b: Vec2) -> Vec2:
+    """A^-1 b, or a damped least-squares solution near a singularity (|det| <= 1e-4)."""
+    eps = 1e-4
     det = a[0] * a[3] - a[1] * a[2]
     if abs(det) > eps:
         return ((a[3] * b[0] - a[1] * b[1]) / det, (a[0] * b[1] - a[2] * b[0]) / det)
     lam2 = eps
     # A^T (A A^T + lam2 I)^-1 b
-    aat = (a[0] * a[0] + a[1] * a[1] + lam2, a[0] * a[2] + a[1] * a[3], 0.0, a[2] * a[2] + a[3] * a[3] + lam2)
-    aat = (aat[0], aat[1], aat[1], aat[3])
-    d2 = aat[0] * aat[3] - aat[1] * aat[2]
-    y = ((aat[3] * b[0] - aat[1] * b[1]) / d2, (aat[0] * b[1] - aat[2] * b[0]) / d2)
+    s0, s1, s3 = a[0] * a[0] + a[1] * a[1] + lam2, a[0] * a[2] + a[1] * a[3], a[2] * a[2] + a[3] * a[3] + lam2
+    d2 = s0 * s3 - s1 * s1
+    y = ((s3 * b[0] - s1 * b[1]) / d2, (s0 * b[1] - s1 * b[0]) / d2)
     return transpose_times(a, y)
+
+
+@kernel
+def _clamp(v: float, lim: float) -> float:
+    """min(lim, max(-lim, v)) with Python's semantics (NaN gives -lim)."""
+    m = v if v > -lim else -lim
+    return m if m < lim else lim
+
+
+@kernel
+def _pid(k: PidK, s: np.ndarray, e: Vec2, de: Vec2, f_ext: Vec2) -> Vec2:
+    """PID force on the impedance error e - e_ideal [N]."""
+    if s[HAS_IDEAL] == 0.0:
+        s[IDEAL_E], s[IDEAL_E + 1], s[IDEAL_DE], s[IDEAL_DE + 1] = e[0], e[1], de[0], de[1]
+        s[HAS_IDEAL] = 1.0
+    lim = k.integral_limit
+    err0, err1 = e[0] - s[IDEAL_E], e[1] - s[IDEAL_E + 1]
+    derr0, derr1 = de[0] - s[IDEAL_DE], de[1] - s[IDEAL_DE + 1]
+    s[INTEGRAL] = _clamp(s[INTEGRAL] + err0 * k.dt, lim)
+    s[INTEGRAL + 1] = _clamp(s[INTEGRAL + 1] + err1 * k.dt, lim)
+    out = (k.kp[0] * err0 + k.ki[0] * s[INTEGRAL] + k.kd[0] * derr0,
+           k.kp[1] * err1 + k.ki[1] * s[INTEGRAL + 1] + k.kd[1] * derr1)  # fmt: skip
+    _ideal_step(k, s, f_ext)
+    return out
+
+
+@kernel
+def _ideal_step(k: PidK, s: np.ndarray, f: Vec2) -> None:
+    ie, ide = ideal_step(k.ideal, (s[IDEAL_E], s[IDEAL_E + 1]), (s[IDEAL_DE], s[IDEAL_DE + 1]), f)
+    s[IDEAL_E], s[IDEAL_E + 1], s[IDEAL_DE], s[IDEAL_DE + 1] = ie[0], ie[1], ide[0], ide[1]
+
+
+@kernel
+def control_update(
+    k: CtrlK, st: CtrlState, q: Vec2, dq: Vec2, xd: Vec2, dxd: Vec2, ddxd: Vec2, f_ext: Vec2, z: Vec4
+) -> tuple[ControlOutput, ArmTerms]:
+    """One control tick, and the nominal-model terms it used.
+
+    q, dq: measured joint state (2,) [rad, rad/s]; xd, dxd, ddxd: desired
+    task path (2,) [m, m/s, m/s^2]; f_ext: the task force in the impedance
+    balance (2,) [N] (master f_h + F_s_hat, slave f_e); z: ANFIS input (4,).
+    """
+    t = terms(k.nominal, q, dq)
+    x, dx, j, m, cdq, g = t.x, t.dx, t.J, t.M, t.Cdq, t.G
+    e = (x[0] - xd[0], x[1] - xd[1])
+    de = (dx[0] - dxd[0], dx[1] - dxd[1])
+    cmd = impedance_command(k.imp, e, de, f_ext)
+    djdq = mat_times(t.dJ, dq)
+    ddq = _solve_damped(j, (ddxd[0] + cmd[0] - djdq[0], ddxd[1] + cmd[1] - djdq[1]))
+    jtf = transpose_times(j, f_ext)
+    t0 = m[0] * ddq[0] + m[1] * ddq[1] + cdq[0] + g[0] - jtf[0]
+    t1 = m[2] * ddq[0] + m[3] * ddq[1] + cdq[1] + g[1] - jtf[1]
+
+    f_comp = (0.0, 0.0)
+    w_norm = 0.0
+    if k.has_net:
+        f_comp = basis_output(k.net, st.net, z)
+        w_norm = basis_adapt(k.net, st.net, e, de)
+    elif k.is_pid:
+        f_comp = _pid(k.pid, st.pid, e, de, f_ext)
+    if f_comp[0] != 0.0 or f_comp[1] != 0.0:
+        jtc = transpose_times(j, f_comp)
+        t0 -= jtc[0]
+        t1 -= jtc[1]
+    d_hat = (0.0, 0.0)
+    if k.has_dob:
+        d_hat = dob_estimate(k.dob, st.dob, t, dq)
+        t0 -= d_hat[0]
+        t1 -= d_hat[1]
+    tau = (t0, t1)
+    st.pid[LAST_F], st.pid[LAST_F + 1] = f_ext[0], f_ext[1]
+    if k.has_dob:
+        dob_applied(st.dob, tau, j, f_ext)
+    return ControlOutput(tau, d_hat, f_comp, w_norm), t
+
+
+@kernel
+def control_applied(k: CtrlK, st: CtrlState, tau: Vec2, jac: Mat2, f_ext: Vec2) -> None:
+    """The torque really applied this tick, when limits or a safe state changed it [N m]."""
+    if k.has_dob:
+        dob_applied(st.dob, tau, jac, f_ext)
+
+
+@kernel
+def control_hold(k: CtrlK, st: CtrlState, periods: int) -> None:
+    """``periods`` control periods passed with the last torque held and no update."""
+    if k.has_dob:
+        dob_hold(st.dob, periods)
+    if st.pid[HAS_IDEAL] != 0.0:
+        for _ in range(periods):
+            _ideal_step(k.pid, st.pid, (st.pid[LAST_F], st.pid[LAST_F + 1]))
 
 
 class ImpedanceController:
     """The impedance law of SPEC 4 with the compensator that ``name`` selects."""
 
     def __init__(self, name: str, nominal: ArmParams, params: ControllerParams, dt: float) -> None:
-        if name not in CONTROLLERS:
-            raise ValueError(f"controller: must be one of {', '.join(CONTROLLERS)}, got {name!r}")
+        self.k, self.st = controller_params(name, nominal, params, dt)
         self.name = name
-        self.nominal = nominal
-        self.imp = params.impedance
-        self.dt = dt
-        self.pid_params = params.pid
-        self.net: AdaptiveBasis | None = None
-        if name in ("anfis-dob", "anfis"):
-            self.net = AdaptiveBasis(params.anfis, params.impedance, dt, normalized=True)
-        elif name == "rbf":
-            self.net = AdaptiveBasis(params.rbf, params.impedance, dt, normalized=False)
-        self.dob = DisturbanceObserver(params.dob, dt) if name in ("anfis-dob", "dob") else None
-        self._ideal: IdealResponse | None = None  # PID reference, started at the first tick
-        self._integral = [0.0, 0.0]
         self.last_terms: ArmTerms | None = None  # nominal-model terms of the last tick
-        self._last_f: Vec2 = (0.0, 0.0)
 
     def update(self, q: Vec2, dq: Vec2, xd: Vec2, dxd: Vec2, ddxd: Vec2, f_ext: Vec2, z: Vec4) -> ControlOutput:
-        """One control tick.
-
-        q, dq: measured joint state (2,) [rad, rad/s]; xd, dxd, ddxd: desired
-        task path (2,) [m, m/s, m/s^2]; f_ext: the task force in the impedance
-        balance (2,) [N] (master f_h + F_s_hat, slave f_e); z: ANFIS input (4,).
-        """
-        k = terms(self.nominal, q, dq)
-        self.last_terms = k
-        x, dx, j, m, cdq, g = k.x, k.dx, k.J, k.M, k.Cdq, k.G
-        e = (x[0] - xd[0], x[1] - xd[1])
-        de = (dx[0] - dxd[0], dx[1] - dxd[1])
-        cmd = self.imp.command(e, de, f_ext)
-        djdq = mat_times(k.dJ, dq)
-        ddq = _solve_damped(j, (ddxd[0] + cmd[0] - djdq[0], ddxd[1] + cmd[1] - djdq[1]))
-        jtf = transpose_times(j, f_ext)
-        t0 = m[0] * ddq[0] + m[1] * ddq[1] + cdq[0] + g[0] - jtf[0]
-        t1 = m[2] * ddq[0] + m[3] * ddq[1] + cdq[1] + g[1] - jtf[1]
-
-        f_comp: Vec2 = (0.0, 0.0)
-        w_norm = 0.0
-        if self.net is not None:
-            f_comp = self.net.output(z)
-            self.net.adapt(e, de)
-            w_norm = self.net.weight_norm()
-        elif self.name == "pid":
-            f_comp = self._pid(e, de, f_ext)
-        if f_comp[0] != 0.0 or f_comp[1] != 0.0:
-            jtc = transpose_times(j, f_comp)
-            t0 -= jtc[0]
-            t1 -= jtc[1]
-        d_hat: Vec2 = (0.0, 0.0)
-        if self.dob is not None:
-            d_hat = self.dob.estimate(k, dq)
-            t0 -= d_hat[0]
-            t1 -= d_hat[1]
-        tau = (t0, t1)
-        self._last_f = f_ext
-        if self.dob is not None:
-            self.dob.applied(tau, j, f_ext)
-        return ControlOutput(tau, d_hat, f_comp, w_norm)
+        """One control tick (see ``control_update``)."""
+        out, self.last_terms = control_update(self.k, self.st, q, dq, xd, dxd, ddxd, f_ext, z)
+        return out
 
     def applied(self, tau: Vec2, jac: Mat2, f_ext: Vec2) -> None:
         """The torque really applied this tick, when limits or a safe state changed it [N m]."""
-        if self.dob is not None:
-            self.dob.applied(tau, jac, f_ext)
+        control_applied(self.k, self.st, tau, jac, f_ext)
 
     def hold(self, periods: int) -> None:
         """``periods`` control periods passed with the last torque held and no update."""
-        if self.dob is not None:
-            self.dob.hold(periods)
-        if self._ideal is not None:
-            for _ in range(periods):
-                self._ideal.step(self._last_f)
-
-    def _pid(self, e: Vec2, de: Vec2, f_ext: Vec2) -> Vec2:
-        """PID force on the impedance error e - e_ideal [N]."""
-        if self._ideal is None:
-            self._ideal = IdealResponse(self.imp, self.dt, e, de)
-        ideal = self._ideal
-        p = self.pid_params
-        out = [0.0, 0.0]
-        lim = p.integral_limit
-        for i in range(2):
-            err = e[i] - ideal.e[i]
-            derr = de[i] - ideal.de[i]
-            self._integral[i] = min(lim, max(-lim, self._integral[i] + err * self.dt))
-            out[i] = p.kp[i] * err + p.ki[i] * self._integral[i] + p.kd[i] * derr
-        ideal.step(f_ext)
-        return (out[0], out[1])
+        control_hold(self.k, self.st, periods)

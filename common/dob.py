@@ -18,10 +18,13 @@ averaged over its two ends (trapezoid), so a constant d is recovered exactly.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
+import numpy as np
 from scipy.signal import cont2discrete
 
-from common.arm import ArmTerms, Vec2, transpose_times
+from common.arm import ArmTerms, Mat2, Vec2, transpose_times
+from common.jit import kernel
 
 METHODS = ("bilinear", "zoh", "foh", "backward_diff", "euler")
 
@@ -42,62 +45,103 @@ class DobParams:
             raise ValueError(f"method: must be one of {', '.join(METHODS)}, got {self.method!r}")
 
 
+class BiquadK(NamedTuple):
+    """Normalized coefficients b (3,) and a = (a1, a2) of one section."""
+
+    b: tuple[float, float, float]
+    a: Vec2
+
+
+def biquad_params(taus: tuple[float, float], dt: float, method: str) -> BiquadK:
+    """Discretize 1/((ta s + 1)(tb s + 1)) at ``dt`` [s]: unit DC gain."""
+    ta, tb = taus
+    num, den, _ = cont2discrete(([1.0], [ta * tb, ta + tb, 1.0]), dt, method=method)
+    b = [float(v) for v in num.ravel()][-3:]
+    b = [0.0] * (3 - len(b)) + b
+    a = [float(v) for v in den.ravel()]
+    return BiquadK((b[0] / a[0], b[1] / a[0], b[2] / a[0]), (a[1] / a[0], a[2] / a[0]))
+
+
+@kernel
+def biquad(f: BiquadK, z: np.ndarray, i: int, x: float) -> float:
+    """One sample of the section whose state (z1, z2) is ``z[i], z[i + 1]``
+    (direct form II transposed)."""
+    b, a = f.b, f.a
+    y = b[0] * x + z[i]
+    z[i] = b[1] * x - a[0] * y + z[i + 1]
+    z[i + 1] = b[2] * x - a[1] * y
+    return y
+
+
 class Biquad:
     """2nd-order IIR section, direct form II transposed, with unit DC gain."""
 
     def __init__(self, taus: tuple[float, float], dt: float, method: str) -> None:
-        ta, tb = taus
-        num, den, _ = cont2discrete(([1.0], [ta * tb, ta + tb, 1.0]), dt, method=method)
-        b = [float(v) for v in num.ravel()][-3:]
-        b = [0.0] * (3 - len(b)) + b
-        a = [float(v) for v in den.ravel()]
-        self.b = tuple(v / a[0] for v in b)
-        self.a = (a[1] / a[0], a[2] / a[0])
-        self.z1 = 0.0
-        self.z2 = 0.0
+        self.k = biquad_params(taus, dt, method)
+        self.z = np.zeros(2)
 
     def __call__(self, x: float) -> float:
-        b, a = self.b, self.a
-        y = b[0] * x + self.z1
-        self.z1 = b[1] * x - a[0] * y + self.z2
-        self.z2 = b[2] * x - a[1] * y
-        return y
+        return biquad(self.k, self.z, 0, x)
 
 
-class DisturbanceObserver:
-    """Estimates the lumped joint disturbance [N m] of one arm on its nominal model."""
+class DobK(NamedTuple):
+    """The observer's two Q-filters and the control period dt [s]."""
 
-    def __init__(self, params: DobParams, dt: float) -> None:
-        self.dt = dt
-        self._q = (Biquad(params.q1_tau, dt, params.method), Biquad(params.q2_tau, dt, params.method))
-        self._p_prev: Vec2 | None = None
-        self._s_prev: Vec2 = (0.0, 0.0)
-        self._u_applied: Vec2 = (0.0, 0.0)
-        self.d_hat: Vec2 = (0.0, 0.0)
-        self._periods = 1  # control periods since the last estimate
+    q1: BiquadK
+    q2: BiquadK
+    dt: float
 
-    def estimate(self, k: ArmTerms, dq: Vec2) -> Vec2:
-        """Update and return d_hat, (2,) [N m], from the nominal-model terms ``k``
-        at the sampled state and the sampled ``dq`` [rad/s]."""
-        m, ct, g = k.M, k.CTdq, k.G
-        p = (m[0] * dq[0] + m[1] * dq[1], m[2] * dq[0] + m[3] * dq[1])
-        s = (ct[0] - g[0], ct[1] - g[1])
-        if self._p_prev is not None:
-            pp, sp, u = self._p_prev, self._s_prev, self._u_applied
-            span = self._periods * self.dt
-            w0 = (p[0] - pp[0]) / span - u[0] - 0.5 * (s[0] + sp[0])
-            w1 = (p[1] - pp[1]) / span - u[1] - 0.5 * (s[1] + sp[1])
-            for _ in range(self._periods):  # the filters advance one sample per period
-                self.d_hat = (self._q[0](w0), self._q[1](w1))
-        self._p_prev, self._s_prev = p, s
-        self._periods = 1
-        return self.d_hat
 
-    def hold(self, periods: int) -> None:
-        """``periods`` periods passed without an estimate (the torque was held)."""
-        self._periods += periods
+def dob_params(params: DobParams, dt: float) -> DobK:
+    return DobK(biquad_params(params.q1_tau, dt, params.method), biquad_params(params.q2_tau, dt, params.method), dt)
 
-    def applied(self, tau: Vec2, jac: tuple[float, float, float, float], f_ext: Vec2) -> None:
-        """Record the generalized force held over the coming period: tau + J^T f_ext."""
-        jt = transpose_times(jac, f_ext)
-        self._u_applied = (tau[0] + jt[0], tau[1] + jt[1])
+
+# Layout of the observer's state vector (float64).
+Z = 0  # 4: the filters' (z1, z2), joint 1 then joint 2
+P_PREV = 4  # 2: momentum at the last estimate [kg m^2/s]
+HAS_PREV = 6  # 1.0 once an estimate was made
+S_PREV = 7  # 2: C^T dq - G at the last estimate [N m]
+U_APPLIED = 9  # 2: tau + J^T f_ext held over the period [N m]
+D_HAT = 11  # 2: the estimate [N m]
+PERIODS = 13  # control periods since the last estimate
+DOB_STATE = 14
+
+
+def dob_state() -> np.ndarray:
+    s = np.zeros(DOB_STATE)
+    s[PERIODS] = 1.0
+    return s
+
+
+@kernel
+def dob_estimate(k: DobK, s: np.ndarray, t: ArmTerms, dq: Vec2) -> Vec2:
+    """Update and return d_hat, (2,) [N m], from the nominal-model terms ``t``
+    at the sampled state and the sampled ``dq`` [rad/s]."""
+    m, ct, g = t.M, t.CTdq, t.G
+    p0, p1 = m[0] * dq[0] + m[1] * dq[1], m[2] * dq[0] + m[3] * dq[1]
+    s0, s1 = ct[0] - g[0], ct[1] - g[1]
+    if s[HAS_PREV] != 0.0:
+        periods = int(s[PERIODS])
+        span = periods * k.dt
+        w0 = (p0 - s[P_PREV]) / span - s[U_APPLIED] - 0.5 * (s0 + s[S_PREV])
+        w1 = (p1 - s[P_PREV + 1]) / span - s[U_APPLIED + 1] - 0.5 * (s1 + s[S_PREV + 1])
+        for _ in range(periods):  # the filters advance one sample per period
+            s[D_HAT] = biquad(k.q1, s, Z, w0)
+            s[D_HAT + 1] = biquad(k.q2, s, Z + 2, w1)
+    s[P_PREV], s[P_PREV + 1], s[HAS_PREV] = p0, p1, 1.0
+    s[S_PREV], s[S_PREV + 1] = s0, s1
+    s[PERIODS] = 1.0
+    return (s[D_HAT], s[D_HAT + 1])
+
+
+@kernel
+def dob_hold(s: np.ndarray, periods: int) -> None:
+    """``periods`` periods passed without an estimate (the torque was held)."""
+    s[PERIODS] += periods
+
+
+@kernel
+def dob_applied(s: np.ndarray, tau: Vec2, jac: Mat2, f_ext: Vec2) -> None:
+    """Record the generalized force held over the coming period: tau + J^T f_ext [N m]."""
+    jt = transpose_times(jac, f_ext)
+    s[U_APPLIED], s[U_APPLIED + 1] = tau[0] + jt[0], tau[1] + jt[1]

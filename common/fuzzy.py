@@ -11,7 +11,8 @@ follow the paper's adaptive law (after eq. 14)::
 with P from A^T P + P A = -Q (``scipy.linalg.solve_continuous_lyapunov``).
 Rule centres are a fixed grid or are grown online by nearest-neighbour
 clustering: a new rule (weight 0) where z is farther than ``radius`` from
-every centre, up to ``max_rules``.
+every centre, up to ``max_rules``. The rules live in fixed-capacity arrays
+(``BasisState``, ``max_rules`` rows) so that the kernels never allocate.
 """
 
 from __future__ import annotations
@@ -19,13 +20,14 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
 from common.arm import Vec2
 from common.impedance import ImpedanceParams
+from common.jit import kernel
 
 Vec4 = tuple[float, float, float, float]
 
@@ -79,76 +81,138 @@ def lyapunov_gain(imp: ImpedanceParams, q_scale: float) -> tuple[Vec4, Vec4]:
     return tuple(float(v) for v in pb[:, 0]), tuple(float(v) for v in pb[:, 1])  # type: ignore[return-value]
 
 
+class BasisK(NamedTuple):
+    """The kernel view of one compensator: 1/(2 b^2), radius^2, whether it clusters,
+    max_rules, normalized (ANFIS) or not (RBF), the columns of P Bm, gamma, nu, dt [s]."""
+
+    inv2b2: float
+    r2: float
+    cluster: bool
+    max_rules: int
+    normalized: bool
+    pb0: Vec4
+    pb1: Vec4
+    gamma: float
+    nu: float
+    dt: float
+
+
+class BasisState(NamedTuple):
+    """Rules in fixed capacity R = max_rules: centres (R, 4), weights W (R, 2) [N],
+    memberships of the last output h (R,), and s = (rules in use, scale, |W|_F)."""
+
+    centres: np.ndarray
+    w: np.ndarray
+    h: np.ndarray
+    s: np.ndarray
+
+
+N_RULES, SCALE, NORM = 0, 1, 2  # indices into BasisState.s
+
+
+def basis_params(params: AdaptiveParams, imp: ImpedanceParams, dt: float, normalized: bool) -> BasisK:
+    pb0, pb1 = lyapunov_gain(imp, params.lyapunov_q)
+    return BasisK(1.0 / (2.0 * params.width * params.width), params.radius * params.radius,
+                  params.centres == "cluster", params.max_rules, normalized, pb0, pb1,
+                  params.gamma, params.nu, dt)  # fmt: skip
+
+
+def basis_state(params: AdaptiveParams) -> BasisState:
+    """An empty network, or the grid's rules with zero weights."""
+    r = params.max_rules
+    st = BasisState(np.zeros((r, 4)), np.zeros((r, 2)), np.zeros(r), np.array([0.0, 1.0, 0.0]))
+    if params.centres == "grid":
+        axes = [np.linspace(lo, hi, params.grid_points) for lo, hi in zip(params.grid_min, params.grid_max)]
+        for i, c in enumerate(itertools.product(*axes)):
+            st.centres[i] = [float(v) for v in c]
+        st.s[N_RULES] = params.grid_points**4
+    return st
+
+
+@kernel
+def basis_output(k: BasisK, st: BasisState, z: Vec4) -> Vec2:
+    """F = W^T Phi(z), (2,) [N]; grows a rule first when clustering says so."""
+    z0, z1, z2, z3 = z
+    cen, h = st.centres, st.h
+    n = int(st.s[N_RULES])
+    dmin = math.inf
+    for i in range(n):
+        a, b, c, d = z0 - cen[i, 0], z1 - cen[i, 1], z2 - cen[i, 2], z3 - cen[i, 3]
+        d2 = a * a + b * b + c * c + d * d
+        if d2 < dmin:
+            dmin = d2
+        h[i] = math.exp(-d2 * k.inv2b2)
+    if k.cluster and dmin > k.r2 and n < k.max_rules:
+        cen[n, 0], cen[n, 1], cen[n, 2], cen[n, 3] = z0, z1, z2, z3
+        st.w[n, 0] = st.w[n, 1] = 0.0
+        h[n] = 1.0
+        n += 1
+        st.s[N_RULES] = n
+    scale = 1.0
+    if k.normalized:
+        total = 0.0
+        for i in range(n):
+            total += h[i]
+        scale = 1.0 / total if total > 1e-300 else 0.0
+    st.s[SCALE] = scale
+    f0 = f1 = 0.0
+    w = st.w
+    for i in range(n):
+        f0 += w[i, 0] * h[i]
+        f1 += w[i, 1] * h[i]
+    return (f0 * scale, f1 * scale)
+
+
+@kernel
+def basis_adapt(k: BasisK, st: BasisState, e: Vec2, de: Vec2) -> float:
+    """One Euler step of dW/dt with the Phi of the last output; returns |W|_F [N]."""
+    pb0, pb1 = k.pb0, k.pb1
+    s0 = e[0] * pb0[0] + e[1] * pb0[1] + de[0] * pb0[2] + de[1] * pb0[3]
+    s1 = e[0] * pb1[0] + e[1] * pb1[1] + de[0] * pb1[2] + de[1] * pb1[3]
+    g = k.dt * k.gamma
+    keep = 1.0 - g * k.nu * math.sqrt(e[0] * e[0] + e[1] * e[1] + de[0] * de[0] + de[1] * de[1])
+    scale = st.s[SCALE]
+    a0, a1 = g * scale * s0, g * scale * s1
+    w, h = st.w, st.h
+    sq = 0.0
+    for i in range(int(st.s[N_RULES])):
+        x = keep * w[i, 0] + a0 * h[i]
+        y = keep * w[i, 1] + a1 * h[i]
+        w[i, 0], w[i, 1] = x, y
+        sq += x * x + y * y
+    norm = math.sqrt(sq)
+    st.s[NORM] = norm
+    return norm
+
+
 class AdaptiveBasis:
-    """Gaussian-rule compensator with the paper's adaptive law; ``normalized`` = ANFIS."""
+    """Gaussian-rule compensator with the paper's adaptive law; ``normalized`` = ANFIS.
+
+    A handle on ``BasisK`` and a ``BasisState``; ``centres`` and ``w`` are views
+    of the rules in use."""
 
     def __init__(self, params: AdaptiveParams, imp: ImpedanceParams, dt: float, normalized: bool) -> None:
-        self.p = params
-        self.normalized = normalized
-        self.dt = dt
-        self._inv2b2 = 1.0 / (2.0 * params.width * params.width)
-        self._r2 = params.radius * params.radius
-        self._pb0, self._pb1 = lyapunov_gain(imp, params.lyapunov_q)
-        self.centres: list[Vec4] = []
-        self.w0: list[float] = []  # weights of the x-axis output, one per rule
-        self.w1: list[float] = []  # weights of the y-axis output
-        self._h: list[float] = []  # memberships of the last output call
-        self._scale = 1.0  # 1/sum(h) for ANFIS, 1 for RBF
-        self._norm = 0.0
-        if params.centres == "grid":
-            axes = [np.linspace(lo, hi, params.grid_points) for lo, hi in zip(params.grid_min, params.grid_max)]
-            for c in itertools.product(*axes):
-                self._add_rule(tuple(float(v) for v in c))  # type: ignore[arg-type]
+        self.k = basis_params(params, imp, dt, normalized)
+        self.st = basis_state(params)
 
-    def _add_rule(self, c: Vec4) -> None:
-        self.centres.append(c)
-        self.w0.append(0.0)
-        self.w1.append(0.0)
+    @property
+    def centres(self) -> np.ndarray:
+        """Rule centres in use, (n, 4)."""
+        return self.st.centres[: int(self.st.s[N_RULES])]
+
+    @property
+    def w(self) -> np.ndarray:
+        """Weights of the rules in use, (n, 2) [N] (writable view)."""
+        return self.st.w[: int(self.st.s[N_RULES])]
 
     def output(self, z: Vec4) -> Vec2:
         """F = W^T Phi(z), (2,) [N]; grows a rule first when clustering says so."""
-        z0, z1, z2, z3 = z
-        k = self._inv2b2
-        exp = math.exp
-        h: list[float] = []
-        dmin = math.inf
-        for c0, c1, c2, c3 in self.centres:
-            a, b, c, d = z0 - c0, z1 - c1, z2 - c2, z3 - c3
-            d2 = a * a + b * b + c * c + d * d
-            if d2 < dmin:
-                dmin = d2
-            h.append(exp(-d2 * k))
-        if self.p.centres == "cluster" and dmin > self._r2 and len(self.centres) < self.p.max_rules:
-            self._add_rule(z)
-            h.append(1.0)
-        scale = 1.0
-        if self.normalized:
-            total = sum(h)
-            scale = 1.0 / total if total > 1e-300 else 0.0
-        self._h, self._scale = h, scale
-        f0 = f1 = 0.0
-        for v, a, b in zip(h, self.w0, self.w1):
-            f0 += a * v
-            f1 += b * v
-        return (f0 * scale, f1 * scale)
+        return basis_output(self.k, self.st, z)
 
     def adapt(self, e: Vec2, de: Vec2) -> None:
         """One Euler step of dW/dt with the Phi of the last ``output`` call."""
-        pb0, pb1 = self._pb0, self._pb1
-        s0 = e[0] * pb0[0] + e[1] * pb0[1] + de[0] * pb0[2] + de[1] * pb0[3]
-        s1 = e[0] * pb1[0] + e[1] * pb1[1] + de[0] * pb1[2] + de[1] * pb1[3]
-        g = self.dt * self.p.gamma
-        keep = 1.0 - g * self.p.nu * math.sqrt(e[0] * e[0] + e[1] * e[1] + de[0] * de[0] + de[1] * de[1])
-        a0, a1 = g * self._scale * s0, g * self._scale * s1
-        w0, w1 = self.w0, self.w1
-        sq = 0.0
-        for i, v in enumerate(self._h):
-            x = keep * w0[i] + a0 * v
-            y = keep * w1[i] + a1 * v
-            w0[i], w1[i] = x, y
-            sq += x * x + y * y
-        self._norm = math.sqrt(sq)
+        basis_adapt(self.k, self.st, e, de)
 
     def weight_norm(self) -> float:
         """Frobenius norm of W [N] after the last ``adapt``."""
-        return self._norm
+        return float(self.st.s[NORM])

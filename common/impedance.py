@@ -10,11 +10,22 @@ impedance error, so both mean the same thing by "the ideal response".
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 from scipy.signal import cont2discrete
 
-from common.arm import Vec2
+from common.arm import Mat2, Vec2
+from common.jit import kernel
+
+
+class Impedance(NamedTuple):
+    """The kernel view of ``ImpedanceParams``: diagonals (2,) of H [kg], B [N s/m], K [N/m]."""
+
+    H: Vec2
+    B: Vec2
+    K: Vec2
 
 
 @dataclass(frozen=True)
@@ -31,10 +42,13 @@ class ImpedanceParams:
             if not all(x > 0.0 for x in v):
                 raise ValueError(f"{name}: every diagonal entry must be > 0, got {list(v)!r}")
 
+    @cached_property
+    def k(self) -> Impedance:
+        return Impedance(self.H, self.B, self.K)
+
     def command(self, e: Vec2, de: Vec2, f: Vec2) -> Vec2:
         """Error acceleration H^-1 (f - B de - K e), (2,) [m/s^2]."""
-        h, b, k = self.H, self.B, self.K
-        return ((f[0] - b[0] * de[0] - k[0] * e[0]) / h[0], (f[1] - b[1] * de[1] - k[1] * e[1]) / h[1])
+        return impedance_command(self.k, e, de, f)
 
     def state_matrices(self) -> tuple[np.ndarray, np.ndarray]:
         """A (4, 4) and Bm (4, 2) of E' = A E + Bm u with E = [e; de] (SPEC 4.4)."""
@@ -48,6 +62,44 @@ class ImpedanceParams:
         return a, bm
 
 
+@kernel
+def impedance_command(p: Impedance, e: Vec2, de: Vec2, f: Vec2) -> Vec2:
+    """Error acceleration H^-1 (f - B de - K e), (2,) [m/s^2]; e [m], de [m/s], f [N]."""
+    h, b, k = p.H, p.B, p.K
+    return ((f[0] - b[0] * de[0] - k[0] * e[0]) / h[0], (f[1] - b[1] * de[1] - k[1] * e[1]) / h[1])
+
+
+class IdealK(NamedTuple):
+    """Exact ZOH discretization per axis: Ad (2x2 row-major) and Bd (2,) of (e, de)."""
+
+    ad0: Mat2
+    bd0: Vec2
+    ad1: Mat2
+    bd1: Vec2
+
+
+def ideal_coefficients(params: ImpedanceParams, dt: float) -> IdealK:
+    """Discretize each axis of the target impedance (``scipy.signal.cont2discrete``, ZOH)."""
+    out: list[tuple[float, ...]] = []
+    for i in range(2):
+        a = np.array([[0.0, 1.0], [-params.K[i] / params.H[i], -params.B[i] / params.H[i]]])
+        b = np.array([[0.0], [1.0 / params.H[i]]])
+        ad, bd, *_ = cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), dt, method="zoh")
+        out.append((float(ad[0, 0]), float(ad[0, 1]), float(ad[1, 0]), float(ad[1, 1])))
+        out.append((float(bd[0, 0]), float(bd[1, 0])))
+    return IdealK(*out)  # type: ignore[arg-type]
+
+
+@kernel
+def ideal_step(c: IdealK, e: Vec2, de: Vec2, f: Vec2) -> tuple[Vec2, Vec2]:
+    """(e, de) one period later under the held force ``f`` (2,) [N]; e [m], de [m/s]."""
+    a0, b0, a1, b1 = c.ad0, c.bd0, c.ad1, c.bd1
+    return (
+        (a0[0] * e[0] + a0[1] * de[0] + b0[0] * f[0], a1[0] * e[1] + a1[1] * de[1] + b1[0] * f[1]),
+        (a0[2] * e[0] + a0[3] * de[0] + b0[1] * f[0], a1[2] * e[1] + a1[3] * de[1] + b1[1] * f[1]),
+    )
+
+
 class IdealResponse:
     """Exact ZOH integration of the target impedance error dynamics.
 
@@ -56,24 +108,24 @@ class IdealResponse:
     """
 
     def __init__(self, params: ImpedanceParams, dt: float, e0: Vec2, de0: Vec2) -> None:
-        self._ad: list[tuple[float, float, float, float]] = []
-        self._bd: list[tuple[float, float]] = []
-        for i in range(2):
-            a = np.array([[0.0, 1.0], [-params.K[i] / params.H[i], -params.B[i] / params.H[i]]])
-            b = np.array([[0.0], [1.0 / params.H[i]]])
-            ad, bd, *_ = cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), dt, method="zoh")
-            self._ad.append((float(ad[0, 0]), float(ad[0, 1]), float(ad[1, 0]), float(ad[1, 1])))
-            self._bd.append((float(bd[0, 0]), float(bd[1, 0])))
-        self.e = [float(e0[0]), float(e0[1])]
-        self.de = [float(de0[0]), float(de0[1])]
+        self.c = ideal_coefficients(params, dt)
+        self.e = (float(e0[0]), float(e0[1]))
+        self.de = (float(de0[0]), float(de0[1]))
 
     def step(self, f: Vec2) -> None:
         """Advance one period under the held force ``f`` (2,) [N]."""
-        for i in range(2):
-            ad, bd = self._ad[i], self._bd[i]
-            e, de = self.e[i], self.de[i]
-            self.e[i] = ad[0] * e + ad[1] * de + bd[0] * f[i]
-            self.de[i] = ad[2] * e + ad[3] * de + bd[1] * f[i]
+        self.e, self.de = ideal_step(self.c, self.e, self.de, f)
+
+
+@kernel
+def _trajectory(c: IdealK, e: Vec2, de: Vec2, f: np.ndarray, periods: np.ndarray) -> np.ndarray:
+    out = np.empty((len(f), 2))
+    for k in range(len(f)):
+        out[k, 0], out[k, 1] = e
+        fk = (f[k, 0], f[k, 1])
+        for _ in range(periods[k]):
+            e, de = ideal_step(c, e, de, fk)
+    return out
 
 
 def ideal_error_trajectory(
@@ -85,11 +137,8 @@ def ideal_error_trajectory(
     is held for ``periods[k]`` periods (default 1: consecutive ticks; a live
     run that skipped ticks has gaps).
     """
-    resp = IdealResponse(params, dt, e0, de0)
-    out = np.empty((len(f), 2))
-    for k in range(len(f)):
-        out[k, 0], out[k, 1] = resp.e
-        fk = (float(f[k, 0]), float(f[k, 1]))
-        for _ in range(1 if periods is None else int(periods[k])):
-            resp.step(fk)
-    return out
+    n = len(f)
+    p = np.ones(n, dtype=np.int64) if periods is None else np.asarray(periods, dtype=np.int64)
+    e = (float(e0[0]), float(e0[1]))
+    de = (float(de0[0]), float(de0[1]))
+    return _trajectory(ideal_coefficients(params, dt), e, de, np.ascontiguousarray(f, dtype=float).reshape(n, 2), p)

@@ -1,25 +1,45 @@
 """The offline lockstep simulator: master, both channel directions and slave on simulated time.
 
-It drives the same ``Side`` step functions, the same codec and receiver policy
-and the same impairment model as the real-time processes; only the transport
-(an in-process ``SimLink``) and the clock (k * dt) differ. Deterministic: the
-same config, controller and seed give bit-identical arrays.
+One compiled loop (``_run``) drives the same ``side_control``/``side_advance``
+kernels as the real-time processes, replays the channel's fates decided up
+front by the channel's own ``LinkModel`` (``common.linkplan``), and applies
+the processes' receiver policy (newest sequence number wins; corrupted,
+superseded, too old and non-finite packets rejected by reason). Only the
+transport and the clock (k * dt) differ from a live run. Deterministic: the
+same config, controller and seed give bit-identical arrays, and the same as
+``common.stepwise.simulate_stepwise``, which steps the processes' Python
+parts (``Side``, ``SimLink``, codec, ``Receiver``) one tick at a time.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from common.arm import forward_kinematics
 from common.channel import LinkParams, load_delay_trace
-from common.codec import KIND_MASTER, KIND_SLAVE, encode, run_tag
+from common.codec import run_tag
 from common.config import Config
-from common.link import SimLink
-from common.receiver import Receiver
+from common.jit import kernel
+from common.linkplan import CORRUPT_REASONS, DROP_CAUSES, Plan, plan
+from common.receiver import MAX_AGE_S
 from common.scenario import DesiredPath
-from common.side import LOG_COLUMNS, Role, Side
+from common.side import (
+    LOG_COLUMNS,
+    LOG_WIDTH,
+    Role,
+    Side,
+    SideK,
+    SideState,
+    TickOut,
+    Y,
+    divergence_code,
+    divergence_reason,
+    side_advance,
+    side_control,
+)
 
 
 def split_columns(rows: np.ndarray) -> dict[str, np.ndarray]:
@@ -59,7 +79,7 @@ def make_side(cfg: Config, role: Role, controller: str, tag: int) -> Side:
     Both sides get the same path x_d(t), anchored at the master's initial
     end-effector position.
     """
-    path = DesiredPath(cfg.path, forward_kinematics(cfg.master.arm, cfg.master.q0))
+    path = DesiredPath(cfg.path, forward_kinematics(cfg.master.arm.k, cfg.master.q0))
     params = cfg.master if role == "master" else cfg.slave
     return Side(role, params, cfg.coupling, path, controller, cfg.controller_params(), cfg.sim.dt,
                 cfg.sim.plant_substeps, tag)  # fmt: skip
@@ -76,58 +96,156 @@ def channel_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     return np.random.default_rng(a), np.random.default_rng(b)
 
 
-def simulate(cfg: Config, controller: str, seed: int, run_id: str = "offline") -> SimResult:
-    """Run one controller for ``cfg.sim.duration`` seconds of simulated time."""
-    tag = run_tag(run_id)
-    master, slave = make_sides(cfg, controller, tag)
-    rng_m2s, rng_s2m = channel_rngs(seed)
-    m2s = SimLink(cfg.channel.m2s, rng_m2s, delay_trace(cfg.channel.m2s))
-    s2m = SimLink(cfg.channel.s2m, rng_s2m, delay_trace(cfg.channel.s2m))
-    dt = cfg.sim.dt
-    rx_master, rx_slave = Receiver(KIND_SLAVE, tag, dt), Receiver(KIND_MASTER, tag, dt)
-    n = round(cfg.sim.duration / dt)
-    vmax, emax = cfg.sim.max_joint_speed, cfg.sim.max_task_error
-    log_m: list[tuple[float, ...]] = []
-    log_s: list[tuple[float, ...]] = []
-    xds: list[tuple[float, float, float, float]] = []
-    reason: str | None = None
+# The receivers' counters in the compiled loop, and their rejection reasons.
+RECEIVED, ACCEPTED, HAS_LATEST, LATEST, ARRIVAL, REJECTED = 0, 1, 2, 3, 4, 5
+REJECTS = (*CORRUPT_REASONS, "non_finite", "stale", "duplicate")
+NON_FINITE, STALE, DUPLICATE = 3, 4, 5
+RX_STATE = REJECTED + len(REJECTS)
+# A sent state, as the codec carries it: t, q, dq, x, dx, ddx, f_meas, f_est, and whether all are finite.
+H_T, H_DX, H_DDX, H_FINITE, HISTORY = 0, 7, 9, 15, 16
+
+
+@kernel
+def _store(hist: np.ndarray, k: int, t: float, o: TickOut) -> None:
+    h = hist[k]
+    h[0] = t
+    fields = (o.q, o.dq, o.x, o.dx, o.ddx, o.f_meas, o.f_est)
+    ok = math.isfinite(t)
+    for i in range(7):
+        h[1 + 2 * i], h[2 + 2 * i] = fields[i]
+        ok = ok and math.isfinite(fields[i][0]) and math.isfinite(fields[i][1])
+    h[H_FINITE] = 1.0 if ok else 0.0
+
+
+@kernel
+def _offer(rx: np.ndarray, hist: np.ndarray, j: int, reason: int, at: float, max_age: float) -> None:
+    """``common.receiver.Receiver.offer`` for the packet of tick ``j`` arriving at ``at`` [s]."""
+    rx[RECEIVED] += 1
+    if reason != 0:
+        rx[REJECTED + reason - 1] += 1
+        return
+    has = rx[HAS_LATEST] != 0.0
+    if hist[j, H_T] < at - max_age and has:
+        rx[REJECTED + STALE] += 1
+        return
+    if has and j <= rx[LATEST]:
+        rx[REJECTED + (DUPLICATE if j == rx[LATEST] else STALE)] += 1
+        return
+    if hist[j, H_FINITE] == 0.0:
+        rx[REJECTED + NON_FINITE] += 1
+        return
+    rx[HAS_LATEST], rx[LATEST], rx[ARRIVAL] = 1.0, j, at
+    rx[ACCEPTED] += 1
+
+
+@kernel
+def _deliver(rx: np.ndarray, hist: np.ndarray, p: Plan, i: int, k: int, t: float, max_age: float) -> int:
+    """Offer every delivery due by ``t`` of a packet sent before tick ``k``; the next one's index."""
+    while i < len(p.due) and p.due[i] <= t and p.src[i] < k:
+        _offer(rx, hist, p.src[i], p.reason[i], p.due[i], max_age)
+        i += 1
+    return i
+
+
+@kernel
+def _remote(rx: np.ndarray, hist: np.ndarray, col: int) -> tuple[bool, tuple[float, float], float, float]:
+    if rx[HAS_LATEST] == 0.0:
+        return False, (0.0, 0.0), 0.0, 0.0
+    j = int(rx[LATEST])
+    return True, (hist[j, col], hist[j, col + 1]), hist[j, H_T], rx[ARRIVAL]
+
+
+@kernel
+def _run(
+    kl_m: list[SideK], sl_m: list[SideState], kl_s: list[SideK], sl_s: list[SideState], m2s: Plan, s2m: Plan,
+    n: int, dt: float, vmax: float, emax: float, max_age: float,
+    log_m: np.ndarray, log_s: np.ndarray, xds: np.ndarray, hist_m: np.ndarray, hist_s: np.ndarray,
+    rx_m: np.ndarray, rx_s: np.ndarray,
+) -> tuple[int, int, int]:  # fmt: skip
+    """The lockstep loop: (ticks run, divergence code, 0 = master / 1 = slave)."""
+    km, sm, ks, ss = kl_m[0], sl_m[0], kl_s[0], sl_s[0]
+    i_m = i_s = 0
     for k in range(n):
         t = k * dt
-        for at, pkt in s2m.deliver(t):
-            rx_master.offer(pkt, at)
-        for at, pkt in m2s.deliver(t):
-            rx_slave.offer(pkt, at)
-        tm = master.control(t, rx_master.latest, rx_master.latest_arrival)
-        ts = slave.control(t, rx_slave.latest, rx_slave.latest_arrival)
-        m2s.send(encode(tm.msg), t)
-        s2m.send(encode(ts.msg), t)
-        log_m.append(tm.log)
-        log_s.append(ts.log)
-        xd = tm.xd
-        xds.append((*xd, *tm.dxd))
-        master.advance()
-        slave.advance()
-        reason = master.divergence(tm.msg.x, xd, vmax, emax) or slave.divergence(ts.msg.x, xd, vmax, emax)
-        if reason is not None:
-            break
-    steps = len(log_m)
+        i_m = _deliver(rx_m, hist_s, s2m, i_m, k, t, max_age)
+        i_s = _deliver(rx_s, hist_m, m2s, i_s, k, t, max_age)
+        has, r, r_t, at = _remote(rx_m, hist_s, H_DDX)
+        om = side_control(km, sm, t, has, r, r_t, at, log_m[k])
+        has, r, r_t, at = _remote(rx_s, hist_m, H_DX)
+        os_ = side_control(ks, ss, t, has, r, r_t, at, log_s[k])
+        _store(hist_m, k, t, om)
+        _store(hist_s, k, t, os_)
+        xds[k, 0], xds[k, 1] = om.xd
+        xds[k, 2], xds[k, 3] = om.dxd
+        side_advance(km, sm)
+        side_advance(ks, ss)
+        code = divergence_code(sm.s[Y : Y + 4], om.x, om.xd, vmax, emax)
+        if code != 0:
+            return k + 1, code, 0
+        code = divergence_code(ss.s[Y : Y + 4], os_.x, om.xd, vmax, emax)
+        if code != 0:
+            return k + 1, code, 1
+    return n, 0, 0
+
+
+def simulate(cfg: Config, controller: str, seed: int, run_id: str = "offline") -> SimResult:
+    """Run one controller for ``cfg.sim.duration`` seconds of simulated time."""
+    master, slave = make_sides(cfg, controller, run_tag(run_id))
+    dt = cfg.sim.dt
+    n = round(cfg.sim.duration / dt)
+    rng_m2s, rng_s2m = channel_rngs(seed)
+    m2s = plan(cfg.channel.m2s, rng_m2s, n, dt, delay_trace(cfg.channel.m2s))
+    s2m = plan(cfg.channel.s2m, rng_s2m, n, dt, delay_trace(cfg.channel.s2m))
+    log_m, log_s = np.zeros((n, LOG_WIDTH)), np.zeros((n, LOG_WIDTH))
+    xds = np.zeros((n, 4))
+    hist_m, hist_s = np.zeros((n, HISTORY)), np.zeros((n, HISTORY))
+    rx_m, rx_s = np.zeros(RX_STATE), np.zeros(RX_STATE)
+    vmax, emax = cfg.sim.max_joint_speed, cfg.sim.max_task_error
+    steps, code, who = _run(*master.handles, *slave.handles, m2s, s2m, n, dt, vmax, emax, MAX_AGE_S,
+                            log_m, log_s, xds, hist_m, hist_s, rx_m, rx_s)  # fmt: skip
+    reason = divergence_reason(("master", "slave")[who], code, vmax, emax)
     return SimResult(
         controller=controller,
         seed=seed,
         t=np.arange(steps) * dt,
-        xd=np.array(xds, dtype=float).reshape(steps, 4)[:, :2],
-        dxd=np.array(xds, dtype=float).reshape(steps, 4)[:, 2:],
-        master=split_columns(np.array(log_m, dtype=float).reshape(steps, -1)),
-        slave=split_columns(np.array(log_s, dtype=float).reshape(steps, -1)),
-        delays_m2s=np.column_stack([m2s.send_times, m2s.delays]).reshape(-1, 2),
-        delays_s2m=np.column_stack([s2m.send_times, s2m.delays]).reshape(-1, 2),
-        channel={name: _link_stats(link) for name, link in (("m2s", m2s), ("s2m", s2m))},
-        receivers={"master": rx_master.stats(), "slave": rx_slave.stats()},
+        xd=xds[:steps, :2].copy(),
+        dxd=xds[:steps, 2:].copy(),
+        master=split_columns(log_m[:steps]),
+        slave=split_columns(log_s[:steps]),
+        delays_m2s=_delays(m2s, steps, dt),
+        delays_s2m=_delays(s2m, steps, dt),
+        channel={"m2s": _link_stats(m2s, steps, rx_s), "s2m": _link_stats(s2m, steps, rx_m)},
+        receivers={"master": _rx_stats(rx_m), "slave": _rx_stats(rx_s)},
         safety={side.role: safety_stats(side) for side in (master, slave)},
         diverged=reason is not None,
         diverged_reason=reason,
         steps=steps,
     )
+
+
+def _delays(p: Plan, steps: int, dt: float) -> np.ndarray:
+    """(send time [s], applied delay [s]) of each original sent in ``steps`` ticks and not dropped."""
+    k = np.nonzero(p.dropped[:steps] == 0)[0]
+    return np.column_stack([k * dt, p.delay[k]]).reshape(-1, 2)
+
+
+def _link_stats(p: Plan, steps: int, rx: np.ndarray) -> dict[str, object]:
+    sent = p.src < steps
+    delivered = int(rx[RECEIVED])
+    dropped = np.bincount(p.dropped[:steps], minlength=1 + len(DROP_CAUSES))
+    return {
+        "sent": steps,
+        "delivered": delivered,
+        "duplicated": int(np.count_nonzero(p.copy & sent)),
+        "corrupted": int(np.count_nonzero(p.corrupted[:steps])),
+        "in_flight_at_end": int(np.count_nonzero(sent)) - delivered,
+        "dropped": {c: int(dropped[i + 1]) for i, c in enumerate(DROP_CAUSES) if dropped[i + 1]},
+    }
+
+
+def _rx_stats(rx: np.ndarray) -> dict[str, object]:
+    rejected = {r: int(rx[REJECTED + i]) for i, r in enumerate(REJECTS) if rx[REJECTED + i]}
+    return {"received": int(rx[RECEIVED]), "accepted": int(rx[ACCEPTED]), "rejected": dict(sorted(rejected.items()))}
 
 
 def safety_stats(side: Side) -> dict[str, object]:
@@ -140,14 +258,3 @@ def safety_stats(side: Side) -> dict[str, object]:
 def delay_trace(p: LinkParams) -> np.ndarray | None:
     """The recorded delays of a ``trace`` model (read from its file), else None."""
     return load_delay_trace(p.delay.trace_file) if p.delay.model == "trace" else None
-
-
-def _link_stats(link: SimLink) -> dict[str, object]:
-    return {
-        "sent": link.sent,
-        "delivered": link.delivered,
-        "duplicated": link.duplicated,
-        "corrupted": link.corrupted,
-        "in_flight_at_end": link.in_flight,
-        "dropped": dict(sorted(link.dropped.items())),
-    }

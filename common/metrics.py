@@ -57,17 +57,14 @@ def delay_stats(delays: np.ndarray, law: DelayParams) -> dict[str, Any]:
     if len(delays) == 0:
         out.update(mean=None, std=None, p50=None, p99=None, ks_stat=None, ks_pvalue=None)
         return out
-    out.update(
-        mean=float(np.mean(delays)),
-        std=float(np.std(delays)),
-        p50=float(np.percentile(delays, 50)),
-        p99=float(np.percentile(delays, 99)),
-    )
+    ordered = np.sort(delays)  # once: the percentiles and the KS test then scan sorted data
+    p50, p99 = np.percentile(ordered, [50, 99])
+    out.update(mean=float(np.mean(delays)), std=float(np.std(delays)), p50=float(p50), p99=float(p99))
     dist = law.distribution()
     if dist is None:
         out.update(ks_stat=None, ks_pvalue=None)
     else:
-        ks = stats.kstest(delays, dist.cdf)
+        ks = stats.kstest(ordered, dist.cdf)
         out.update(ks_stat=float(ks.statistic), ks_pvalue=float(ks.pvalue))
     return out
 

@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 from common.arm import (
+    Arm,
     ArmParams,
     ArmTerms,
     Vec2,
@@ -26,7 +28,8 @@ from common.arm import (
     terms,
     transpose_times,
 )
-from common.integrate import State, integrate, rk4_step
+from common.integrate import State, combine, stage
+from common.jit import kernel
 
 
 @dataclass(frozen=True)
@@ -68,14 +71,119 @@ class WaterParams:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
 
 
+class PlantK(NamedTuple):
+    """The kernel view of one plant: true arm, its dynamics (gravity less buoyancy),
+    d(t) [N m, rad/s], the water's drag [N s/m, N s^2/m^2] and current [m/s, rad/s]."""
+
+    arm: Arm
+    dyn: Arm
+    d_constant: Vec2
+    d_amplitude: Vec2
+    d_omega: float
+    wet: bool
+    drag_linear: float
+    drag_quadratic: float
+    current_velocity: Vec2
+    current_amplitude: Vec2
+    current_omega: float
+    substeps: int
+
+
+def plant_params(arm: ArmParams, disturbance: DisturbanceParams, water: WaterParams, substeps: int) -> PlantK:
+    """Validate and pack a plant for the kernels."""
+    if substeps < 1:
+        raise ValueError(f"substeps: must be >= 1, got {substeps!r}")
+    # Buoyancy is reduced effective gravity on both point masses.
+    dyn = replace(arm, g=arm.g * (1.0 - water.buoyancy)) if water.enabled else arm
+    w, d = water, disturbance
+    return PlantK(arm.k, dyn.k, d.constant, d.amplitude, d.omega, w.enabled, w.drag_linear, w.drag_quadratic,
+                  w.current_velocity, w.current_amplitude, w.current_omega, substeps)  # fmt: skip
+
+
+@kernel
+def disturbance(pk: PlantK, t: float) -> Vec2:
+    """Joint-space disturbance d(t), (2,) [N m]."""
+    c, a, w = pk.d_constant, pk.d_amplitude, pk.d_omega
+    if w == 0.0 or (a[0] == 0.0 and a[1] == 0.0):
+        return c
+    s = math.sin(w * t)
+    return (c[0] + a[0] * s, c[1] + a[1] * s)
+
+
+@kernel
 def _drag(v: Vec2, current: Vec2, c_lin: float, c_quad: float) -> Vec2:
     vx, vy = v[0] - current[0], v[1] - current[1]
-    k = c_lin + c_quad * math.hypot(vx, vy)
+    # sqrt, not math.hypot: CPython's hypot rounds differently from the libm one compiled code calls
+    k = c_lin + c_quad * math.sqrt(vx * vx + vy * vy)
     return (-k * vx, -k * vy)
 
 
+@kernel
+def hydro_torque(pk: PlantK, t: float, q: Vec2, dq: Vec2) -> Vec2:
+    """Joint torque of drag on both point masses [N m] (zero when dry)."""
+    if not pk.wet or (pk.drag_linear == 0.0 and pk.drag_quadratic == 0.0):
+        return (0.0, 0.0)
+    s = math.sin(pk.current_omega * t)
+    cv, ca = pk.current_velocity, pk.current_amplitude
+    cur = (cv[0] + ca[0] * s, cv[1] + ca[1] * s)
+    p = pk.arm
+    e = elbow_position(p, q)  # elbow velocity is (-e_y, e_x) * dq1
+    f1 = _drag((-e[1] * dq[0], e[0] * dq[0]), cur, pk.drag_linear, pk.drag_quadratic)
+    j = jacobian(p, q)
+    v2 = (j[0] * dq[0] + j[1] * dq[1], j[2] * dq[0] + j[3] * dq[1])
+    f2 = _drag(v2, cur, pk.drag_linear, pk.drag_quadratic)
+    t2 = transpose_times(j, f2)
+    return (-e[1] * f1[0] + e[0] * f1[1] + t2[0], t2[1])
+
+
+@kernel
+def generalized_force(pk: PlantK, t: float, k: ArmTerms, tau: Vec2, f_ext: Vec2) -> Vec2:
+    """Held input tau + J^T f_ext + d(t), (2,) [N m]; ``k``: terms of ``pk.dyn``."""
+    jt_f = transpose_times(k.J, f_ext)
+    d = disturbance(pk, t)
+    return (tau[0] + jt_f[0] + d[0], tau[1] + jt_f[1] + d[1])
+
+
+@kernel
+def acceleration(pk: PlantK, t: float, k: ArmTerms, dq: Vec2, u: Vec2) -> Vec2:
+    """True ddq [rad/s^2] under held generalized force ``u`` (2,) [N m] at the state
+    whose terms (of ``pk.dyn``) are ``k``."""
+    h = hydro_torque(pk, t, k.q, dq) if pk.wet else (0.0, 0.0)
+    m, c, g = k.M, k.Cdq, k.G
+    return solve(m, (u[0] + h[0] - c[0] - g[0], u[1] + h[1] - c[1] - g[1]))
+
+
+@kernel
+def derivative(pk: PlantK, t: float, s: State, u: Vec2) -> State:
+    """dy/dt of the state ``s`` (4,) under the held generalized force ``u`` (2,) [N m]."""
+    q, dq = (s[0], s[1]), (s[2], s[3])
+    if pk.wet:
+        h = hydro_torque(pk, t, q, dq)
+        a = forward_dynamics(pk.dyn, q, dq, (u[0] + h[0], u[1] + h[1]))
+    else:
+        a = forward_dynamics(pk.dyn, q, dq, u)
+    return (s[2], s[3], a[0], a[1])
+
+
+@kernel
+def plant_step(pk: PlantK, t: float, y: State, u: Vec2, dt: float) -> State:
+    """Advance the state ``y`` = (q, dq) over [t, t + dt] [s] with ``u`` held, in
+    ``pk.substeps`` RK4 steps."""
+    h = dt / pk.substeps
+    h2 = 0.5 * h
+    for i in range(pk.substeps):
+        tt = t + i * h
+        a = derivative(pk, tt, y, u)
+        b = derivative(pk, tt + h2, stage(y, a, h2), u)
+        c = derivative(pk, tt + h2, stage(y, b, h2), u)
+        d = derivative(pk, tt + h, stage(y, c, h), u)
+        y = combine(y, a, b, c, d, h)
+    return y
+
+
 class Plant:
-    """One arm's true dynamics. Pure: state in, state out; ``t`` is an argument."""
+    """One arm's true dynamics (a handle on ``PlantK`` and the kernels). Pure: state
+    in, state out; ``t`` is an argument."""
 
     def __init__(
         self,
@@ -84,73 +192,28 @@ class Plant:
         water: WaterParams = WaterParams(),
         substeps: int = 1,
     ) -> None:
-        if substeps < 1:
-            raise ValueError(f"substeps: must be >= 1, got {substeps!r}")
-        self.arm = arm
-        self.water = water
-        self.dist = disturbance
-        self.substeps = substeps
-        # Buoyancy is reduced effective gravity on both point masses.
-        self.dyn = replace(arm, g=arm.g * (1.0 - water.buoyancy)) if water.enabled else arm
+        self.k = plant_params(arm, disturbance, water, substeps)
 
     def disturbance(self, t: float) -> Vec2:
         """Joint-space disturbance d(t), (2,) [N m]."""
-        c, a, w = self.dist.constant, self.dist.amplitude, self.dist.omega
-        if w == 0.0 or (a[0] == 0.0 and a[1] == 0.0):
-            return c
-        s = math.sin(w * t)
-        return (c[0] + a[0] * s, c[1] + a[1] * s)
+        return disturbance(self.k, t)
 
     def hydro_torque(self, t: float, q: Vec2, dq: Vec2) -> Vec2:
         """Joint torque of drag on both point masses [N m] (zero when dry)."""
-        w = self.water
-        if not w.enabled or (w.drag_linear == 0.0 and w.drag_quadratic == 0.0):
-            return (0.0, 0.0)
-        s = math.sin(w.current_omega * t)
-        cur = (w.current_velocity[0] + w.current_amplitude[0] * s, w.current_velocity[1] + w.current_amplitude[1] * s)
-        p = self.arm
-        e = elbow_position(p, q)  # elbow velocity is (-e_y, e_x) * dq1
-        f1 = _drag((-e[1] * dq[0], e[0] * dq[0]), cur, w.drag_linear, w.drag_quadratic)
-        j = jacobian(p, q)
-        v2 = (j[0] * dq[0] + j[1] * dq[1], j[2] * dq[0] + j[3] * dq[1])
-        f2 = _drag(v2, cur, w.drag_linear, w.drag_quadratic)
-        t2 = transpose_times(j, f2)
-        return (-e[1] * f1[0] + e[0] * f1[1] + t2[0], t2[1])
+        return hydro_torque(self.k, t, q, dq)
 
     def terms(self, q: Vec2, dq: Vec2) -> ArmTerms:
         """Kinematic and dynamic terms of the true arm (gravity less buoyancy)."""
-        return terms(self.dyn, q, dq)
+        return terms(self.k.dyn, q, dq)
 
     def generalized_force(self, t: float, k: ArmTerms, tau: Vec2, f_ext: Vec2) -> Vec2:
         """Held input tau + J^T f_ext + d(t), (2,) [N m]; ``k`` from ``self.terms``."""
-        jt_f = transpose_times(k.J, f_ext)
-        d = self.disturbance(t)
-        return (tau[0] + jt_f[0] + d[0], tau[1] + jt_f[1] + d[1])
+        return generalized_force(self.k, t, k, tau, f_ext)
 
     def acceleration(self, t: float, k: ArmTerms, dq: Vec2, u: Vec2) -> Vec2:
-        """True ddq [rad/s^2] under held generalized force ``u`` (2,) [N m] at the
-        state whose ``self.terms`` are ``k``."""
-        h = self.hydro_torque(t, k.q, dq) if self.water.enabled else (0.0, 0.0)
-        m, c, g = k.M, k.Cdq, k.G
-        return solve(m, (u[0] + h[0] - c[0] - g[0], u[1] + h[1] - c[1] - g[1]))
+        """True ddq [rad/s^2] under held ``u`` (2,) [N m] at the state whose terms are ``k``."""
+        return acceleration(self.k, t, k, dq, u)
 
     def step(self, t: float, y: State, u: Vec2, dt: float) -> State:
         """Advance the state ``y`` = (q, dq) over [t, t + dt] with ``u`` held."""
-        dyn = self.dyn
-        if self.water.enabled:
-
-            def deriv(tt: float, s: State) -> State:
-                q, dq = (s[0], s[1]), (s[2], s[3])
-                h = self.hydro_torque(tt, q, dq)
-                a = forward_dynamics(dyn, q, dq, (u[0] + h[0], u[1] + h[1]))
-                return (s[2], s[3], a[0], a[1])
-
-        else:
-
-            def deriv(tt: float, s: State) -> State:
-                a = forward_dynamics(dyn, (s[0], s[1]), (s[2], s[3]), u)
-                return (s[2], s[3], a[0], a[1])
-
-        if self.substeps == 1:
-            return rk4_step(deriv, t, y, dt)
-        return integrate(deriv, t, y, dt, self.substeps)
+        return plant_step(self.k, t, y, u, dt)

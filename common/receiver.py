@@ -22,12 +22,20 @@ from collections import Counter
 
 from common.codec import CodecError, StateMsg, check_header, decode
 
+MAX_AHEAD_S = 1.0  # default max_ahead [s]
+MAX_AGE_S = 10.0  # default max_age [s]
+
 
 class Receiver:
     """Keeps the newest valid packet of one kind from one run."""
 
     def __init__(
-        self, kind: int, run_tag: int, dt: float | None = None, max_ahead: float = 1.0, max_age: float = 10.0
+        self,
+        kind: int,
+        run_tag: int,
+        dt: float | None = None,
+        max_ahead: float = MAX_AHEAD_S,
+        max_age: float = MAX_AGE_S,
     ) -> None:
         self.kind = kind
         self.run_tag = run_tag

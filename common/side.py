@@ -1,7 +1,9 @@
 """One side of the teleoperator (master or slave): its arm, its controller, its coupling.
 
-This is *the* step function. The offline simulator and the real-time
-processes both call, once per tick at run time ``t``::
+This is *the* step function: the kernels ``side_control`` and ``side_advance``
+on ``SideK`` parameters and a ``SideState``. The offline simulator runs them
+in a compiled loop (``common.lockstep``); the real-time processes call them
+through the ``Side`` handle, once per tick at run time ``t``::
 
     tick = side.control(t, remote)   # remote: newest StateMsg from the other side, or None
     ...publish encode(tick.msg)...
@@ -19,12 +21,43 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
-from common.arm import ArmParams, Vec2, task_acceleration, transpose_times
+import numpy as np
+
+from common.arm import ArmParams, Mat2, Vec2, task_acceleration, terms, transpose_times
 from common.codec import KIND_MASTER, KIND_SLAVE, StateMsg
-from common.controller import ControllerParams, ImpedanceController
-from common.plant import DisturbanceParams, Plant, WaterParams
-from common.safety import SafetyParams, Watchdog, hold_torque, limit
-from common.scenario import DesiredPath, HumanForceParams, human_force
+from common.controller import (
+    ControllerParams,
+    CtrlK,
+    CtrlState,
+    control_applied,
+    control_hold,
+    control_update,
+    controller_params,
+)
+from common.jit import handle, kernel
+from common.plant import (
+    DisturbanceParams,
+    PlantK,
+    WaterParams,
+    acceleration,
+    disturbance,
+    generalized_force,
+    plant_params,
+    plant_step,
+)
+from common.safety import (
+    RECOVERED_EVENT,
+    TRIPPED,
+    TRIPPED_EVENT,
+    WATCHDOG_STATE,
+    Safety,
+    SafetyParams,
+    Watchdog,
+    hold_torque,
+    limit,
+    watchdog_update,
+)
+from common.scenario import DesiredPath, Human, HumanForceParams, Path, desired, human_force
 
 Role = Literal["master", "slave"]
 
@@ -34,6 +67,7 @@ LOG_COLUMNS: tuple[tuple[str, int], ...] = (
     ("f_ext", 2), ("f_meas", 2), ("f_coupling", 2), ("d_hat", 2), ("d_true", 2),
     ("d_ext", 2), ("f_comp", 2), ("w_norm", 1), ("remote_age", 1), ("safe", 1), ("limited", 1),
 )  # fmt: skip
+LOG_WIDTH = sum(w for _, w in LOG_COLUMNS)
 
 
 @dataclass(frozen=True)
@@ -68,8 +102,217 @@ class Tick(NamedTuple):
     event: str | None = None  # "watchdog tripped: ..." / "watchdog recovered: ..." on a transition
 
 
+class SideK(NamedTuple):
+    """The kernel view of one side: its role, plant, controller, limits, coupling gains
+    k_fs [kg] and k_fe [N s/m], f_h(t), x_d(t) and the period dt [s]."""
+
+    master: bool
+    plant: PlantK
+    ctrl: CtrlK
+    safety: Safety
+    k_fs: float
+    k_fe: float
+    human: Human
+    path: Path
+    dt: float
+
+
+class SideState(NamedTuple):
+    """A side's memory: ``s`` (layout below) and its controller's state."""
+
+    s: np.ndarray
+    ctrl: CtrlState
+
+
+# Layout of SideState.s: plant state y = (q, dq), the time of the last control
+# tick [s], the generalized force held over the period [N m], the hold position
+# of the safe state [rad], saturation counters, then the watchdog's state.
+Y, T, U, Q_HOLD, DQ_LIMITED, TAU_CLIPPED, WATCHDOG = 0, 4, 5, 7, 9, 10, 11
+SIDE_STATE = WATCHDOG + WATCHDOG_STATE
+
+
+class TickOut(NamedTuple):
+    """What ``side_control`` returns besides the log row: the watchdog event and the
+    state to send (see ``StateMsg``), and the desired position and velocity [m, m/s]."""
+
+    event: int
+    q: Vec2
+    dq: Vec2
+    x: Vec2
+    dx: Vec2
+    ddx: Vec2
+    f_meas: Vec2
+    f_est: Vec2
+    xd: Vec2
+    dxd: Vec2
+
+
+def side_params(
+    role: Role, params: SideParams, coupling: CouplingParams, path: DesiredPath, controller: str,
+    ctrl: ControllerParams, dt: float, substeps: int = 1,
+) -> tuple[SideK, SideState]:  # fmt: skip
+    """Validate and pack one side, and its initial state."""
+    plant = plant_params(params.arm, params.disturbance, params.water, substeps)
+    ck, cs = controller_params(controller, params.nominal, ctrl, dt)
+    k = SideK(role == "master", plant, ck, params.safety.k, coupling.k_fs, coupling.k_fe, coupling.human.k,
+              path.k, dt)  # fmt: skip
+    s = np.zeros(SIDE_STATE)
+    s[Y : Y + 2], s[Y + 2 : Y + 4] = params.q0, params.dq0
+    s[Q_HOLD : Q_HOLD + 2] = params.q0
+    return k, SideState(s, cs)
+
+
+@kernel
+def side_control(
+    k: SideK, st: SideState, t: float, has_remote: bool, r: Vec2, r_t: float, arrived: float, log: np.ndarray
+) -> TickOut:
+    """Run the controller at time ``t`` [s] against the newest remote state.
+
+    ``r``: the remote signal the coupling uses (the slave's task acceleration
+    (2,) [m/s^2] on the master, the master's task velocity (2,) [m/s] on the
+    slave), sent at ``r_t`` [s] and arrived at ``arrived`` [s]; ignored unless
+    ``has_remote``. The watchdog trips when nothing newer arrived for
+    ``safety.watchdog_s``. Writes one row of LOG_COLUMNS into ``log``.
+    """
+    s = st.s
+    s[T] = t
+    q, dq = (s[Y], s[Y + 1]), (s[Y + 2], s[Y + 3])
+    event = watchdog_update(k.safety.watchdog_s, s[WATCHDOG:], t, has_remote, arrived)
+    safe = s[WATCHDOG + TRIPPED] != 0.0
+    if event == TRIPPED_EVENT:
+        s[Q_HOLD], s[Q_HOLD + 1] = q
+    if safe:
+        has_remote = False  # never act on, or reflect, a stale state
+    if not has_remote:
+        r = (0.0, 0.0)
+    if k.master:
+        f_h = human_force(k.human, t)
+        f_coupling = (k.k_fs * r[0], k.k_fs * r[1])
+        f_ext = (f_h[0] + f_coupling[0], f_h[1] + f_coupling[1])
+        f_meas = f_h
+    else:
+        f_coupling = (-k.k_fe * r[0], -k.k_fe * r[1])
+        f_ext = f_meas = f_coupling
+    xd, dxd, ddxd = desired(k.path, t)
+    out, nom = control_update(k.ctrl, st.ctrl, q, dq, xd, dxd, ddxd, f_ext, (q[0], q[1], r[0], r[1]))
+    tau_cmd = out.tau
+    if safe and not k.master:
+        tau_cmd = hold_torque(k.safety, q, dq, (s[Q_HOLD], s[Q_HOLD + 1]), nom.G)
+    tau, n_dq, n_tau = limit(k.safety, tau_cmd, dq)
+    s[DQ_LIMITED] += n_dq
+    s[TAU_CLIPPED] += n_tau
+    if tau[0] != out.tau[0] or tau[1] != out.tau[1]:
+        control_applied(k.ctrl, st.ctrl, tau, nom.J, f_ext)  # the DOB must see what was really applied
+
+    # What the sensors see, from the true plant: x, dx, and ddx under this torque.
+    pk = k.plant
+    true = terms(pk.dyn, q, dq)
+    u = generalized_force(pk, t, true, tau, f_ext)
+    s[U], s[U + 1] = u
+    ddq = acceleration(pk, t, true, dq, u)
+    x, dx, j = true.x, true.dx, true.J
+    ddx = task_acceleration(j, true.dJ, dq, ddq)
+    jtf = transpose_times(nom.J, f_ext)
+    m, cdq, g = nom.M, nom.Cdq, nom.G
+    # What a DOB on the nominal model should see: d plus every model error [N m].
+    d_true = (
+        m[0] * ddq[0] + m[1] * ddq[1] + cdq[0] + g[0] - tau[0] - jtf[0],
+        m[2] * ddq[0] + m[3] * ddq[1] + cdq[1] + g[1] - tau[1] - jtf[1],
+    )
+    f_est = _solve_transposed(j, out.d_hat)
+    d_ext = disturbance(pk, t)
+    row = (q, dq, x, dx, ddx, tau, f_ext, f_meas, f_coupling, out.d_hat, d_true, d_ext, out.f_comp)
+    for i in range(13):
+        log[2 * i], log[2 * i + 1] = row[i]
+    log[26] = out.w_norm
+    log[27] = t - r_t if has_remote else math.nan
+    log[28] = 1.0 if safe else 0.0
+    log[29] = float(n_dq + n_tau)
+    return TickOut(event, q, dq, x, dx, ddx, f_meas, f_est, xd, dxd)
+
+
+@kernel
+def side_advance(k: SideK, st: SideState) -> None:
+    """Integrate the plant over one period with the last tick's inputs held."""
+    s = st.s
+    y = plant_step(k.plant, s[T], (s[Y], s[Y + 1], s[Y + 2], s[Y + 3]), (s[U], s[U + 1]), k.dt)
+    s[Y], s[Y + 1], s[Y + 2], s[Y + 3] = y
+    s[T] += k.dt
+
+
+@kernel
+def side_hold(k: SideK, st: SideState) -> None:
+    """A missed period (real-time overrun): the plant moves on under the held torque
+    and the controller is told, so its filters span the right time."""
+    side_advance(k, st)
+    control_hold(k.ctrl, st.ctrl, 1)
+
+
+@kernel
+def divergence_code(y: np.ndarray, x: Vec2, xd: Vec2, max_joint_speed: float, max_task_error: float) -> int:
+    """0, or why a side with state ``y`` (4,) must stop (see DIVERGED); ``x``, ``xd``
+    at the last tick [m]. Comparisons are False for NaN, hence the negated forms."""
+    if not (abs(y[2]) <= max_joint_speed and abs(y[3]) <= max_joint_speed):
+        for i in range(4):
+            if not math.isfinite(y[i]):
+                return 1
+        return 2
+    if not math.isfinite(y[0] + y[1]):
+        return 1
+    if not (x[0] - xd[0]) ** 2 + (x[1] - xd[1]) ** 2 <= max_task_error * max_task_error:
+        return 3
+    return 0
+
+
+DIVERGED = (None, "state is not finite", "joint speed above {speed} rad/s", "task error above {error} m")
+
+
+def divergence_reason(role: str, code: int, max_joint_speed: float, max_task_error: float) -> str | None:
+    """The message of a ``divergence_code``, naming the side."""
+    if code == 0:
+        return None
+    return f"{role} " + DIVERGED[code].format(speed=max_joint_speed, error=max_task_error)  # type: ignore[union-attr]
+
+
+@kernel
+def _solve_transposed(j: Mat2, v: Vec2) -> Vec2:
+    """J^-T v (0 at a singularity): a joint disturbance as a task-space force [N]."""
+    det = j[0] * j[3] - j[1] * j[2]
+    if abs(det) < 1e-9:
+        return (0.0, 0.0)
+    # J^T = [[j0, j2], [j1, j3]]
+    return ((j[3] * v[0] - j[2] * v[1]) / det, (j[0] * v[1] - j[1] * v[0]) / det)
+
+
+# Entry points for a caller outside compiled code: the parameters and the state
+# come in one-element lists (numba typed lists when compiled), which cross into
+# compiled code as one pointer each, where a nested NamedTuple costs ~25 us.
+
+
+@kernel
+def control_entry(
+    kl: list[SideK], sl: list[SideState], t: float, has: bool, r: Vec2, r_t: float, at: float, log: np.ndarray
+) -> TickOut:
+    return side_control(kl[0], sl[0], t, has, r, r_t, at, log)
+
+
+@kernel
+def advance_entry(kl: list[SideK], sl: list[SideState]) -> None:
+    side_advance(kl[0], sl[0])
+
+
+@kernel
+def hold_entry(kl: list[SideK], sl: list[SideState]) -> None:
+    side_hold(kl[0], sl[0])
+
+
+def handles(k: SideK, st: SideState) -> tuple[list[SideK], list[SideState]]:
+    """The one-element lists the entry points take (sharing ``st``'s arrays)."""
+    return handle(k), handle(st)
+
+
 class Side:
-    """The pure per-side step: plant + controller + coupling on the run's time."""
+    """A handle on one side's kernels, parameters and state, for the real-time processes."""
 
     def __init__(
         self,
@@ -90,15 +333,26 @@ class Side:
         self.dt = dt
         self.run_tag = run_tag
         self.kind = KIND_MASTER if role == "master" else KIND_SLAVE
-        self.plant = Plant(params.arm, params.disturbance, params.water, substeps)
-        self.controller = ImpedanceController(controller, params.nominal, ctrl, dt)
-        self.y = (params.q0[0], params.q0[1], params.dq0[0], params.dq0[1])
-        self._t = 0.0
-        self._u: Vec2 = (0.0, 0.0)
-        self.watchdog = Watchdog(params.safety.watchdog_s)
-        self._q_hold: Vec2 = (params.q0[0], params.q0[1])
-        self.dq_limited = 0  # joint-ticks under the joint-speed damper
-        self.tau_clipped = 0  # joint-ticks with a clipped torque
+        self.k, self.st = side_params(role, params, coupling, path, controller, ctrl, dt, substeps)
+        self.watchdog = Watchdog(params.safety.watchdog_s, self.st.s[WATCHDOG:])
+        self._log = np.zeros(LOG_WIDTH)
+        self.handles = handles(self.k, self.st)
+
+    @property
+    def y(self) -> tuple[float, float, float, float]:
+        """Plant state (q, dq) [rad, rad/s]."""
+        s = self.st.s
+        return (float(s[Y]), float(s[Y + 1]), float(s[Y + 2]), float(s[Y + 3]))
+
+    @property
+    def dq_limited(self) -> int:
+        """Joint-ticks under the joint-speed damper."""
+        return int(self.st.s[DQ_LIMITED])
+
+    @property
+    def tau_clipped(self) -> int:
+        """Joint-ticks with a clipped torque."""
+        return int(self.st.s[TAU_CLIPPED])
 
     def control(self, t: float, remote: StateMsg | None, arrived: float | None = None) -> Tick:
         """Run the controller at time ``t`` [s] against the newest ``remote`` state.
@@ -106,113 +360,43 @@ class Side:
         ``arrived`` [s]: when that state arrived (default: its send time); the
         watchdog trips when nothing newer arrived for ``safety.watchdog_s``.
         """
-        self._t = t
-        y = self.y
-        q, dq = (y[0], y[1]), (y[2], y[3])
-        k = self.coupling
-        if remote is not None and arrived is None:
-            arrived = remote.t
-        event = self.watchdog.update(t, arrived)
-        safe = self.watchdog.tripped
-        if event == "tripped":
-            self._q_hold = q
-            what = "holding position" if self.role == "slave" else "force reflection off"
-            event = f"watchdog tripped: nothing from the {'master' if self.role == 'slave' else 'slave'} " \
-                    f"for {self.watchdog.timeout:.3f} s; {what}"  # fmt: skip
-        elif event == "recovered":
-            event = "watchdog recovered: fresh packets again"
-        if safe:
-            remote = None  # never act on, or reflect, a stale state
-        if self.role == "master":
-            f_h = human_force(k.human, t)
-            r = remote.ddx if remote is not None else (0.0, 0.0)
-            f_coupling = (k.k_fs * r[0], k.k_fs * r[1])
-            f_ext = (f_h[0] + f_coupling[0], f_h[1] + f_coupling[1])
-            f_meas = f_h
+        if remote is None:
+            has, r, r_t, at = False, (0.0, 0.0), 0.0, 0.0
         else:
-            r = remote.dx if remote is not None else (0.0, 0.0)
-            f_coupling = (-k.k_fe * r[0], -k.k_fe * r[1])
-            f_ext = f_meas = f_coupling
-        xd, dxd, ddxd = self.path(t)
-        out = self.controller.update(q, dq, xd, dxd, ddxd, f_ext, (q[0], q[1], r[0], r[1]))
-        nom = self.controller.last_terms
-        tau_cmd = out.tau
-        sp = self.params.safety
-        if safe and self.role == "slave":
-            tau_cmd = hold_torque(sp, q, dq, self._q_hold, nom.G)
-        tau, n_dq, n_tau = limit(sp, tau_cmd, dq)
-        self.dq_limited += n_dq
-        self.tau_clipped += n_tau
-        if tau != out.tau:
-            self.controller.applied(tau, nom.J, f_ext)  # the DOB must see what was really applied
-
-        # What the sensors see, from the true plant: x, dx, and ddx under this torque.
-        true = self.plant.terms(q, dq)
-        u = self.plant.generalized_force(t, true, tau, f_ext)
-        self._u = u
-        ddq = self.plant.acceleration(t, true, dq, u)
-        x, dx, j = true.x, true.dx, true.J
-        ddx = task_acceleration(j, true.dJ, dq, ddq)
-        jtf = transpose_times(nom.J, f_ext)
-        m, cdq, g = nom.M, nom.Cdq, nom.G
-        # What a DOB on the nominal model should see: d plus every model error [N m].
-        d_true = (
-            m[0] * ddq[0] + m[1] * ddq[1] + cdq[0] + g[0] - tau[0] - jtf[0],
-            m[2] * ddq[0] + m[3] * ddq[1] + cdq[1] + g[1] - tau[1] - jtf[1],
-        )
-        f_est = _solve_transposed(j, out.d_hat)
+            has, r, r_t = True, (remote.ddx if self.role == "master" else remote.dx), remote.t
+            at = remote.t if arrived is None else arrived
+        o = control_entry(*self.handles, t, has, r, r_t, at, self._log)
+        event = None
+        if o.event == TRIPPED_EVENT:
+            what = "holding position" if self.role == "slave" else "force reflection off"
+            other = "master" if self.role == "slave" else "slave"
+            event = f"watchdog tripped: nothing from the {other} for {self.watchdog.timeout:.3f} s; {what}"
+        elif o.event == RECOVERED_EVENT:
+            event = "watchdog recovered: fresh packets again"
         # The sequence number is the tick index: monotonic across a restart of
         # the process within one run, so receivers never lock out a newcomer.
-        msg = StateMsg(self.kind, round(t / self.dt), t, q, dq, x, dx, ddx, f_meas, f_est, self.run_tag)
-        age = t - remote.t if remote is not None else math.nan
-        d_ext = self.plant.disturbance(t)
-        log = (
-            *q, *dq, *x, *dx, *ddx, *tau, *f_ext, *f_meas, *f_coupling, *out.d_hat, *d_true,
-            *d_ext, *out.f_comp, out.w_norm, age, float(safe), float(n_dq + n_tau),
-        )  # fmt: skip
-        return Tick(msg, log, xd, dxd, event)
+        msg = StateMsg(self.kind, round(t / self.dt), t, o.q, o.dq, o.x, o.dx, o.ddx, o.f_meas, o.f_est, self.run_tag)
+        return Tick(msg, tuple(self._log.tolist()), o.xd, o.dxd, event)
 
     def advance(self) -> None:
         """Integrate the plant over one period with the last tick's inputs held.
 
         Called once after each ``control``; a real-time shell that missed a
-        deadline calls it again per missed period (the torque stays held, as
+        deadline calls ``hold`` per missed period (the torque stays held, as
         on a real actuator) before it resumes control.
         """
-        self.y = self.plant.step(self._t, self.y, self._u, self.dt)
-        self._t += self.dt
+        advance_entry(*self.handles)
 
     def hold(self) -> None:
         """A missed period (real-time overrun): the plant moves on under the held
         torque and the controller is told, so its filters span the right time."""
-        self.advance()
-        self.controller.hold(1)
+        hold_entry(*self.handles)
 
     def finite(self) -> bool:
         return all(math.isfinite(v) for v in self.y)
 
     def divergence(self, x: Vec2, xd: Vec2, max_joint_speed: float, max_task_error: float) -> str | None:
-        """Why this side must stop, or None; ``x``, ``xd`` at the last tick [m].
-
-        The same test offline and live. Comparisons are False for NaN, hence
-        the negated forms.
-        """
-        y = self.y
-        if not (abs(y[2]) <= max_joint_speed and abs(y[3]) <= max_joint_speed):
-            if not self.finite():
-                return f"{self.role} state is not finite"
-            return f"{self.role} joint speed above {max_joint_speed} rad/s"
-        if not math.isfinite(y[0] + y[1]):
-            return f"{self.role} state is not finite"
-        if not (x[0] - xd[0]) ** 2 + (x[1] - xd[1]) ** 2 <= max_task_error * max_task_error:
-            return f"{self.role} task error above {max_task_error} m"
-        return None
-
-
-def _solve_transposed(j: tuple[float, float, float, float], v: Vec2) -> Vec2:
-    """J^-T v (0 at a singularity): a joint disturbance as a task-space force [N]."""
-    det = j[0] * j[3] - j[1] * j[2]
-    if abs(det) < 1e-9:
-        return (0.0, 0.0)
-    # J^T = [[j0, j2], [j1, j3]]
-    return ((j[3] * v[0] - j[2] * v[1]) / det, (j[0] * v[1] - j[1] * v[0]) / det)
+        """Why this side must stop, or None; ``x``, ``xd`` at the last tick [m] (the
+        same test offline and live)."""
+        code = divergence_code(self.st.s[Y : Y + 4], x, xd, max_joint_speed, max_task_error)
+        return divergence_reason(self.role, code, max_joint_speed, max_task_error)

@@ -1,1 +1,12 @@
-"""Command-line shell of the testbed: ``teleop sim``, ``teleop config``, ``teleop bench``."""
+"""Command-line shell of the testbed: ``teleop sim``, ``teleop config``, ``teleop bench``.
+
+Imported before numpy by every command and process: one BLAS thread per process.
+The core calls BLAS only while it builds a controller (Lyapunov, ZOH), and
+OpenBLAS's idle threads spin on a core after each call, which on a 2-core
+machine takes a core from a sweep worker or from a real-time loop.
+"""
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")

@@ -1,89 +1,173 @@
-"""``teleop bench``: per-side step cost, the offline real-time factor, sweep throughput, start-up.
+"""``teleop bench``: per-side step cost, the offline real-time factor, sweep throughput, start-up,
+each beside a naive reference measured in the same run.
 
-Per-side step = ``Side.control`` + ``Side.advance`` (controller, sensors and
-one RK4 plant step), timed one call at a time with ``perf_counter_ns`` while
-both sides run with a fixed 100-tick delay between them. Medians and p99 are
-printed; on a shared 2-core VM expect run-to-run spread of 10-20 %.
+Per-side step = control + one RK4 plant step, three ways:
+
+- ``kernel``: the compiled ``side_control`` + ``side_advance`` in a compiled
+  loop (the offline simulator's and the sweep's path), timed over chunks of
+  100 ticks (no clock inside compiled code): median and p99 of the chunks'
+  per-tick means;
+- ``process``: the same kernels called through ``Side`` once per tick, as the
+  real-time processes call them (one Python-to-compiled crossing per call,
+  building the packet's ``StateMsg``), timed per call with ``perf_counter_ns``;
+- ``naive``: ``benchmarks.naive.NaiveSide``, the straightforward numpy-on-2x2
+  version of the same step (checked against the core to 1e-9).
+
+Both sides run with the other side's state 100 ticks late and fresh, so no
+watchdog trips. The offline real-time factor is one ``simulate`` run (the
+compiled loop), one ``simulate_stepwise`` run (the processes' Python parts
+stepped tick by tick) and one naive run (two ``NaiveSide`` with a fixed lag).
 Sweep throughput: simulated seconds per wall second of ``teleop sweep``'s
-own runner over a process pool, overall and per core. Start-up: a master
-and a slave process started with the origin at their spawn time (``--t0``),
-as Zenoh peers with nothing to connect to; the first tick they run is their
-start-up time (twice: cold, then warm file cache).
+runner over a process pool on every core, and the naive pair on the same pool.
+Start-up: a master and a slave process started with the origin at their spawn
+time (``--t0``), as Zenoh peers with nothing to connect to; the first tick they
+run is their start-up time (twice: cold, then warm file cache; numba's cache is
+warm in both). Medians throughout; on a shared 2-core VM expect 10-20 % spread.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import os
 import platform
 import statistics
 import time
 from collections import deque
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
+from benchmarks.naive import NaiveSide
 from common.config import Config
+from common.jit import kernel
 from common.lockstep import make_sides, simulate
+from common.side import LOG_WIDTH, SideK, SideState, side_advance, side_control
+from common.stepwise import simulate_stepwise
 from teleop.simcmd import ALL
+
+CHUNK = 100  # ticks per timed chunk of the compiled loop
+ALL_SWEPT = ("anfis-dob", "pid", "rbf")  # the controllers of the issue's sweep
+
+
+def _stats_us(ns: list[float] | np.ndarray) -> dict[str, float]:
+    return {"median_us": float(np.median(ns)) / 1e3, "p99_us": float(np.percentile(ns, 99)) / 1e3}
+
+
+@kernel
+def _side_ticks(kl: list[SideK], sl: list[SideState], k0: int, n: int, dt: float, log: np.ndarray) -> None:
+    k, st = kl[0], sl[0]
+    for i in range(k0, k0 + n):
+        t = i * dt
+        side_control(k, st, t, True, (0.01 * math.sin(t), 0.01), t - 0.1, t, log)
+        side_advance(k, st)
+
+
+def kernel_costs(cfg: Config, controller: str, steps: int) -> dict[str, dict[str, float]]:
+    """Per-tick cost [us] of each side's kernels inside a compiled loop (chunks of CHUNK ticks)."""
+    out = {}
+    log = np.zeros(LOG_WIDTH)
+    for side in make_sides(cfg, controller, 0):
+        _side_ticks(*side.handles, 0, 1, cfg.sim.dt, log)  # compiled before the clock starts
+        chunks = []
+        for c in range(max(1, steps // CHUNK)):
+            a = time.perf_counter_ns()
+            _side_ticks(*side.handles, 1 + c * CHUNK, CHUNK, cfg.sim.dt, log)
+            chunks.append((time.perf_counter_ns() - a) / CHUNK)
+        out[side.role] = _stats_us(chunks)
+    return out
 
 
 def step_costs(cfg: Config, controller: str, steps: int, lag: int = 100) -> dict[str, dict[str, float]]:
-    """Median and p99 [us] of one control+plant step for each side."""
+    """Median and p99 [us] of one control+plant step for each side, called through ``Side``."""
     master, slave = make_sides(cfg, controller, 0)
     dt = cfg.sim.dt
     past_m: deque = deque(maxlen=lag)
     past_s: deque = deque(maxlen=lag)
-    cost = {"master": [], "slave": []}
+    cost: dict[str, list[int]] = {"master": [], "slave": []}
     clock = time.perf_counter_ns
     for k in range(steps):
         t = k * dt
         rm = past_s[0] if len(past_s) == lag else None
         rs = past_m[0] if len(past_m) == lag else None
         a = clock()
-        tm = master.control(t, rm)
+        tm = master.control(t, rm, t)
         master.advance()
         b = clock()
-        ts = slave.control(t, rs)
+        ts = slave.control(t, rs, t)
         slave.advance()
         c = clock()
         cost["master"].append(b - a)
         cost["slave"].append(c - b)
         past_m.append(tm.msg)
         past_s.append(ts.msg)
-    return {
-        side: {"median_us": float(np.median(v)) / 1e3, "p99_us": float(np.percentile(v, 99)) / 1e3}
-        for side, v in cost.items()
-    }
+    return {side: _stats_us(v) for side, v in cost.items()}
 
 
-def realtime_factor(cfg: Config, controller: str, duration: float, repeats: int) -> dict[str, float]:
-    """Simulated seconds per wall second of the whole lockstep run (median of repeats)."""
+def _naive_pair(cfg: Config, controller: str, steps: int, lag: int = 100) -> dict[str, list[int]]:
+    master, slave = NaiveSide(cfg, "master", controller), NaiveSide(cfg, "slave", controller)
+    past_m: deque = deque(maxlen=lag)
+    past_s: deque = deque(maxlen=lag)
+    cost: dict[str, list[int]] = {"master": [], "slave": []}
+    clock = time.perf_counter_ns
+    zero = np.zeros(2)
+    for k in range(steps):
+        t = k * cfg.sim.dt
+        a = clock()
+        master.step(t, past_s[0] if len(past_s) == lag else zero)
+        b = clock()
+        slave.step(t, past_m[0] if len(past_m) == lag else zero)
+        c = clock()
+        cost["master"].append(b - a)
+        cost["slave"].append(c - b)
+        past_m.append(master.dx.copy())
+        past_s.append(slave.ddx.copy())
+    return cost
+
+
+def naive_costs(cfg: Config, controller: str, steps: int) -> dict[str, dict[str, float]]:
+    """Median and p99 [us] of the naive reference's step for each side."""
+    return {side: _stats_us(v) for side, v in _naive_pair(cfg, controller, steps).items()}
+
+
+def _naive_run(cfg: Config, controller: str, seed: int) -> None:
+    _naive_pair(cfg, controller, round(cfg.sim.duration / cfg.sim.dt))
+
+
+def realtime_factor(
+    cfg: Config, controller: str, duration: float, repeats: int, run: Any = simulate
+) -> dict[str, float]:
+    """Simulated seconds per wall second of one offline run by ``run`` (median of repeats)."""
     c = replace(cfg, sim=replace(cfg.sim, duration=duration))
+    run(replace(c, sim=replace(c.sim, duration=0.01)), controller, 0)  # compiled (or loaded) first
     walls = []
     for i in range(repeats):
         t0 = time.perf_counter()
-        simulate(c, controller, seed=i + 1)
+        run(c, controller, i + 1)
         walls.append(time.perf_counter() - t0)
     w = statistics.median(walls)
     return {"duration_s": duration, "median_wall_s": w, "realtime_factor": duration / w}
 
 
-def sweep_throughput(cfg: Config, runs: int = 8, duration: float = 5.0) -> dict[str, float]:
-    """Simulated seconds per wall second of the sweep runner (anfis-dob, pid; all cores)."""
-    import os
-    from concurrent.futures import ProcessPoolExecutor
-
+def sweep_throughput(cfg: Config, runs: int = 60, duration: float = 20.0, naive: bool = False) -> dict[str, float]:
+    """Simulated seconds per wall second of the sweep runner (anfis-dob, pid, rbf; every core),
+    or of the naive pair (``naive``) on the same pool; workers are started before the clock."""
     from common.grid import Run
     from teleop.sweep import run_one
 
     c = replace(cfg, sim=replace(cfg.sim, duration=duration))
-    todo = [Run(("anfis-dob", "pid")[i % 2], (), i + 1) for i in range(runs)]
+    todo = [Run(ALL_SWEPT[i % 3], (), i + 1) for i in range(runs)]
     cores = os.cpu_count() or 1
-    t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=cores) as pool:
-        list(pool.map(run_one, [c] * runs, [[]] * runs, todo))
-    wall = time.perf_counter() - t0
+        list(pool.map(time.sleep, [0.01] * cores))
+        t0 = time.perf_counter()
+        if naive:
+            list(pool.map(_naive_run, [c] * runs, [r.controller for r in todo], [r.seed for r in todo]))
+        else:
+            list(pool.map(run_one, [c] * runs, [[]] * runs, todo, chunksize=max(1, runs // (4 * cores))))
+        wall = time.perf_counter() - t0
     rate = runs * duration / wall
     return {"runs": runs, "duration_s": duration, "wall_s": wall, "sim_s_per_s": rate,
             "sim_s_per_s_per_core": rate / cores, "cores": cores}  # fmt: skip
@@ -110,12 +194,27 @@ def startup_s(role: str, dt: float) -> float | None:
         return float(k[0]) * dt if len(k) else None
 
 
-def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool) -> int:
+def _step_costs(cfg: Config, c: str, steps: int) -> dict[str, Any]:
+    return {"kernel": kernel_costs(cfg, c, steps), "process": step_costs(cfg, c, steps),
+            "naive": naive_costs(cfg, c, min(steps, 2000))}  # fmt: skip
+
+
+def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, sweep_runs: int = 60) -> int:
+    from teleop.warm import warm
+
+    warm(cfg)
     doc: dict[str, Any] = {
-        "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()},
-        "step_cost": {c: step_costs(cfg, c, steps) for c in ALL},
-        "offline": realtime_factor(cfg, "anfis-dob", duration, repeats),
-        "sweep": sweep_throughput(cfg),
+        "machine": {"python": platform.python_version(), "cpu": platform.machine(), "cores": os.cpu_count()},
+        "step_cost": {c: _step_costs(cfg, c, steps) for c in ALL},
+        "offline": {
+            "compiled": realtime_factor(cfg, "anfis-dob", duration, repeats),
+            "stepwise": realtime_factor(cfg, "anfis-dob", min(duration, 5.0), 1, simulate_stepwise),
+            "naive": realtime_factor(cfg, "anfis-dob", min(duration, 5.0), 1, _naive_run),
+        },
+        "sweep": {
+            "compiled": sweep_throughput(cfg, sweep_runs, duration),
+            "naive": sweep_throughput(cfg, max(2, os.cpu_count() or 1), min(duration, 2.0), naive=True),
+        },
         "startup_s": {
             r: {"cold": startup_s(r, cfg.sim.dt), "warm": startup_s(r, cfg.sim.dt)} for r in ("master", "slave")
         },
@@ -123,19 +222,24 @@ def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool) 
     if as_json:
         print(json.dumps(doc, indent=2))
         return 0
-    print(f"per-side step cost (control + plant), {steps} steps, python {doc['machine']['python']}")
-    print(f"{'controller':<10} {'master p50':>11} {'master p99':>11} {'slave p50':>10} {'slave p99':>10}  [us]")
+    m = doc["machine"]
+    print(f"per-side step cost (control + plant) [us], python {m['python']}, {m['cores']} cores; "
+          f"median / p99 over {steps} steps")  # fmt: skip
+    print(f"{'controller':<10} {'side':<7} {'kernel':>15} {'process':>15} {'naive':>15} {'naive/kernel':>13}")
     for c, d in doc["step_cost"].items():
-        m, s = d["master"], d["slave"]
-        print(f"{c:<10} {m['median_us']:>11.1f} {m['p99_us']:>11.1f} {s['median_us']:>10.1f} {s['p99_us']:>10.1f}")
-    o = doc["offline"]
-    print(
-        f"offline anfis-dob: {o['duration_s']:.0f} s simulated in {o['median_wall_s']:.2f} s wall "
-        f"(median of {repeats}): {o['realtime_factor']:.1f}x real time"
-    )
-    w = doc["sweep"]
-    print(f"sweep runner: {w['runs']} runs of {w['duration_s']:g} s on {w['cores']} cores in {w['wall_s']:.1f} s: "
-          f"{w['sim_s_per_s']:.0f} simulated s per s ({w['sim_s_per_s_per_core']:.0f} per core)")  # fmt: skip
+        for side in ("master", "slave"):
+            k, p, n = d["kernel"][side], d["process"][side], d["naive"][side]
+            cells = " ".join(f"{v['median_us']:>7.2f} /{v['p99_us']:>6.1f}" for v in (k, p, n))
+            print(f"{c:<10} {side:<7} {cells} {n['median_us'] / k['median_us']:>12.0f}x")
+    for name, o in doc["offline"].items():
+        print(f"offline anfis-dob, {name:<8}: {o['duration_s']:g} s simulated in {o['median_wall_s']:.3f} s wall: "
+              f"{o['realtime_factor']:.1f}x real time")  # fmt: skip
+    for name, w in doc["sweep"].items():
+        print(
+            f"sweep, {name:<8}: {w['runs']} runs of {w['duration_s']:g} s on {w['cores']} cores in "
+            f"{w['wall_s']:.2f} s: {w['sim_s_per_s']:.0f} simulated s per s "
+            f"({w['sim_s_per_s_per_core']:.0f} per core)"
+        )
     for role, v in doc["startup_s"].items():
         f = lambda x: "failed" if x is None else f"{x:.2f} s"  # noqa: E731
         print(f"start-up to the first tick, {role}: cold {f(v['cold'])}, warm {f(v['warm'])}")

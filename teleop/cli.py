@@ -117,11 +117,19 @@ def build_parser() -> argparse.ArgumentParser:
             add_help=False,
         )
 
+    sub.add_parser(
+        "warm",
+        help="compile the kernels into numba's on-disk cache (once per edit of common/)",
+        description="Compile every kernel a run uses (or load it from the cache) and print how long it took; "
+        "teleop run, soak, sweep and bench do this themselves before they start processes.",
+    )
+
     b = sub.add_parser(
         "bench",
-        help="measure per-side step cost and the offline real-time factor",
-        description="Per-side control+plant step cost (median, p99) for every controller "
-        "and the real-time factor of the offline simulator for anfis-dob.",
+        help="measure step cost, offline real-time factor, sweep throughput and start-up, beside a naive baseline",
+        description="Per-side control+plant step cost (median, p99) for every controller, the offline "
+        "real-time factor, the sweep throughput and the processes' start-up time, each beside the naive "
+        "numpy reference (benchmarks/naive.py) measured in the same run.",
     )
     b.add_argument(
         "--steps", type=_positive_float, default=5000, metavar="N", help="timed steps per controller (default: 5000)"
@@ -139,6 +147,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=3,
         metavar="N",
         help="offline runs to take the median of (default: 3)",
+    )
+    b.add_argument(
+        "--sweep-runs",
+        type=_positive_float,
+        default=60,
+        metavar="N",
+        help="runs of --duration seconds in the sweep throughput figure (default: 60)",
     )
     b.add_argument("--config", type=Path, default=None, metavar="FILE", help="TOML config")
     b.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -195,10 +210,16 @@ def main(argv: list[str] | None = None) -> int:
         from teleop import soak
 
         return soak.main(cfg, args)
+    if args.command == "warm":
+        from common.jit import cache_dir
+        from teleop.warm import warm
+
+        print(f"kernels ready in {warm(cfg):.1f} s (cache: {cache_dir()})")
+        return 0
     if args.command == "bench":
         from teleop import bench
 
-        return bench.main(cfg, int(args.steps), args.duration, int(args.repeats), args.json)
+        return bench.main(cfg, int(args.steps), args.duration, int(args.repeats), args.json, int(args.sweep_runs))
     raise AssertionError(args.command)
 
 

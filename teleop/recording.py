@@ -42,7 +42,7 @@ def _arms(rec: rr.RecordingStream, prefix: str, cfg: Config, r: SimResult) -> No
         x = getattr(r, side)["x"]
         for k in range(0, r.steps, every):
             rec.set_time("sim_time", duration=float(r.t[k]))
-            e = elbow_position(p, (float(q[k, 0]), float(q[k, 1])))
+            e = elbow_position(p.k, (float(q[k, 0]), float(q[k, 1])))
             strip = view_points([[0.0, 0.0], e, x[k]])
             rec.log(f"{prefix}/arms/{side}", rr.LineStrips2D([strip], colors=[color], radii=0.02))
 

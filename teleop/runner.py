@@ -33,6 +33,7 @@ from common.config import Config
 from common.controller import CONTROLLERS
 from teleop import topics
 from teleop.stats import write_json
+from teleop.warm import warm
 
 NAMES = ("channel", "slave", "master")
 SHUTDOWN_GRACE_S = 30.0
@@ -317,6 +318,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
             f.unlink()
     for f in ("run.json", "session.json", "recording.rrd"):
         (out / f).unlink(missing_ok=True)
+    warm(cfg)  # compiled kernels into numba's cache before any child needs them
     hub: subprocess.Popen | None = None
     keep_viewer = False
     try:

@@ -34,7 +34,7 @@ from common.config import load
 from common.controller import CONTROLLERS
 from common.lockstep import make_side, safety_stats
 from common.receiver import Receiver
-from common.side import LOG_COLUMNS, Role
+from common.side import LOG_COLUMNS, Role, Side
 from teleop import origin, topics
 from teleop.clock import RunClock, Ticker, drop_realtime, set_realtime
 from teleop.live_log import LiveLog, side_blueprint, view_points
@@ -96,6 +96,20 @@ def parser(role: Role) -> argparse.ArgumentParser:
     return p
 
 
+def prime(scratch: Side) -> None:
+    """Call every kernel entry point once on a scratch side, before the clock starts:
+    numba loads each from its cache at its first call (milliseconds each), which must
+    not happen inside the 1 kHz loop."""
+    dt = scratch.dt
+    tick = scratch.control(0.0, None)
+    scratch.advance()
+    scratch.hold()
+    scratch.control(2 * dt, tick.msg, dt)
+    scratch.divergence(tick.msg.x, tick.xd, 1.0, 1.0)
+    elbow_position(scratch.k.plant.arm, tick.msg.q)  # the Rerun arm strip
+    encode(tick.msg)
+
+
 class SideProcess:
     """State of one running side; ``run`` is the loop."""
 
@@ -106,6 +120,8 @@ class SideProcess:
         self.run_id = topics.check_run_id(args.run_id)
         self.tag = run_tag(self.run_id)
         self.side = make_side(self.cfg, role, args.controller, self.tag)
+        self._scratch = make_side(self.cfg, role, args.controller, self.tag)
+        prime(self._scratch)  # numba loads every entry point now, not in the loop
         self.other = "slave" if role == "master" else "master"
         self.rx = Receiver(KIND_SLAVE if role == "master" else KIND_MASTER, self.tag, self.cfg.sim.dt)
         self.rx_lock = threading.Lock()
@@ -195,12 +211,13 @@ class SideProcess:
         ticker = Ticker(self.clock, dt, self.args.spin_us * 1e-6, self.stop)
         self.ticker = ticker
         n_end = math.inf if self.args.duration is None else round(self.args.duration / dt)
+        prime(self._scratch)  # again in the loop's own thread: microseconds now
         k = ticker.first_tick()
         if k > 0:
             self.note(f"joined late: first tick {k} (t = {k * dt:.3f} s); the arm starts from q0 there", "WARN")
         trace, rx_trace, rx_lock = self.trace, self.rx_trace, self.rx_lock
         vmax, emax = self.cfg.sim.max_joint_speed, self.cfg.sim.max_task_error
-        arm = self.cfg.master.arm if self.role == "master" else self.cfg.slave.arm
+        arm = (self.cfg.master.arm if self.role == "master" else self.cfg.slave.arm).k
         color = (40, 90, 220) if self.role == "master" else (230, 230, 230)
         while not self.stop.is_set() and k < n_end:
             late, missed = ticker.wait(k)

@@ -37,6 +37,7 @@ from teleop import runner, topics
 from teleop.live_log import LiveLog
 from teleop.runner import Child, Launch
 from teleop.stats import write_json
+from teleop.warm import warm
 from teleop.zsession import DEFAULT_RETRY
 
 POLL_S = 0.02  # supervisor loop period [s]
@@ -354,6 +355,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
         for p in out.iterdir():  # leftovers of an earlier soak must never be judged as this one's
             shutil.rmtree(p) if p.is_dir() else p.unlink()
     out.mkdir(parents=True, exist_ok=True)
+    warm(cfg)  # compiled kernels into numba's cache before any child (or restarted child) needs them
     hub = None
     try:
         grpc_url = arg if mode == "connect" else None

@@ -33,6 +33,7 @@ from common.config import Config, ConfigError, to_dict
 from common.controller import CONTROLLERS
 from common.grid import Axis, Run, config_of, parse_values, runs
 from teleop.stats import write_json
+from teleop.warm import warm
 
 SHORTHANDS = {
     "delay_mean": ("channel.m2s.delay.mean", "channel.s2m.delay.mean"),
@@ -237,6 +238,8 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
     print(f"teleop sweep: {len(grid)} runs ({len({r.cell for r in grid})} cells x {len(seeds)} seeds, "
           f"{cfg.sim.duration:g} s each); {len(grid) - len(todo)} already done", flush=True)  # fmt: skip
     t0 = time.monotonic()
+    if todo and args.executor == "local":
+        warm(cfg)  # compiled once here; the forked workers inherit the machine code
     try:
         execute(cfg, axes, todo, out, args, Progress(len(grid), len(grid) - len(todo)))
     except KeyboardInterrupt:

@@ -14,6 +14,15 @@ if str(ROOT) not in sys.path:
 from common.config import Config  # noqa: E402
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels() -> None:
+    """Compile the kernels (or load them from numba's cache) before any test starts
+    a process, so that no process compiles on its first tick."""
+    from teleop.warm import warm
+
+    warm()
+
+
 @pytest.fixture
 def cfg() -> Config:
     return Config()

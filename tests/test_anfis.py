@@ -48,8 +48,8 @@ def test_normalized_strengths_sum_to_one_and_rbf_does_not() -> None:
     anfis = AdaptiveBasis(p, ImpedanceParams(), 1e-3, normalized=True)
     rbf = AdaptiveBasis(p, ImpedanceParams(), 1e-3, normalized=False)
     for net in (anfis, rbf):
-        net.w0 = [1.0] * len(net.centres)  # output = sum of strengths on the x axis
-        net.w1 = [0.0] * len(net.centres)
+        net.w[:, 0] = 1.0  # output = sum of strengths on the x axis
+        net.w[:, 1] = 0.0
     assert len(anfis.centres) == 16
     assert anfis.output(z)[0] == pytest.approx(1.0)
     assert rbf.output(z)[0] != pytest.approx(1.0)
@@ -65,4 +65,4 @@ def test_adaptive_law_moves_weights_along_phi_times_e_p_b() -> None:
 
     p = solve_continuous_lyapunov(a.T, -10.0 * np.eye(4))
     expected = 1e-3 * (np.array([0.01, 0, 0, 0]) @ p @ bm)
-    assert np.allclose([net.w0[0], net.w1[0]], expected)
+    assert np.allclose(net.w[0], expected)

@@ -11,7 +11,7 @@ from common import arm
 from common.arm import ArmParams
 from common.integrate import State, rk4_step
 
-P = ArmParams()
+P = ArmParams().k
 
 
 def _states(n: int, seed: int = 0) -> list[tuple[tuple[float, float], tuple[float, float]]]:
@@ -63,7 +63,7 @@ def test_jacobian_and_its_derivative_match_finite_differences(q, dq) -> None:
 
 @pytest.mark.parametrize("q,dq", _states(20, seed=3))
 def test_terms_bundle_agrees_with_the_separate_functions(q, dq) -> None:
-    p = ArmParams(m1=0.7, m2=1.3, l1=0.9, l2=1.1)
+    p = ArmParams(m1=0.7, m2=1.3, l1=0.9, l2=1.1).k
     k = arm.terms(p, q, dq)
     assert np.allclose(k.M, arm.mass_matrix(p, q))
     assert np.allclose(k.G, arm.gravity(p, q))

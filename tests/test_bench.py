@@ -12,12 +12,45 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_bench_json_has_every_figure() -> None:
     r = subprocess.run([sys.executable, "-m", "teleop", "bench", "--json", "--steps", "200", "--duration", "1",
-                        "--repeats", "1"], cwd=ROOT, capture_output=True, text=True, timeout=300)  # fmt: skip
+                        "--repeats", "1", "--sweep-runs", "4"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300)  # fmt: skip
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert set(doc["step_cost"]) == {"anfis-dob", "anfis", "dob", "rbf", "pid", "nominal"}
-    assert doc["step_cost"]["pid"]["master"]["median_us"] > 0
-    assert doc["offline"]["realtime_factor"] > 0
-    assert doc["sweep"]["sim_s_per_s"] > 0 and doc["sweep"]["cores"] >= 1
+    for path in ("kernel", "process", "naive"):
+        for side in ("master", "slave"):
+            assert doc["step_cost"]["pid"][path][side]["median_us"] > 0, (path, side)
+    for run in ("compiled", "stepwise", "naive"):
+        assert doc["offline"][run]["realtime_factor"] > 0, run
+    for run in ("compiled", "naive"):
+        assert doc["sweep"][run]["sim_s_per_s"] > 0 and doc["sweep"][run]["cores"] >= 1, run
     for role in ("master", "slave"):
         assert 0 < doc["startup_s"][role]["warm"] < 30  # the process started and ticked
+
+
+def test_the_naive_baseline_is_the_same_computation() -> None:
+    """benchmarks.naive must stay the core's step written naively, or its timing says nothing."""
+    import math
+
+    import numpy as np
+
+    from benchmarks.naive import NaiveSide
+    from common.codec import StateMsg
+    from common.config import Config
+    from common.lockstep import make_sides
+
+    cfg = Config()
+    for c in ("anfis-dob", "anfis", "dob", "rbf", "pid", "nominal"):
+        for side in make_sides(cfg, c, 0):
+            naive = NaiveSide(cfg, side.role, c)
+            for k in range(400):
+                t = k * cfg.sim.dt
+                r = (0.1 * math.sin(t), 0.05 * math.cos(3 * t))
+                z = (0.0, 0.0)
+                dx, ddx = (r, z) if side.role == "slave" else (z, r)
+                tick = side.control(t, StateMsg(1, k, t, z, z, z, dx, ddx, z, z), t)  # fresh: no watchdog trip
+                side.advance()
+                y = naive.step(t, np.array(r))
+                assert np.allclose(side.y, y, rtol=0, atol=1e-9), (c, side.role, k)
+                assert np.allclose(tick.msg.dx, naive.dx, rtol=0, atol=1e-9), (c, side.role, k)
+                assert np.allclose(tick.msg.ddx, naive.ddx, rtol=0, atol=1e-9), (c, side.role, k)

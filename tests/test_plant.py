@@ -13,6 +13,7 @@ from common.impedance import IdealResponse, ImpedanceParams, ideal_error_traject
 from common.plant import DisturbanceParams, Plant, WaterParams
 
 P = ArmParams()
+PK = P.k
 Y0 = (math.pi / 3, math.pi / 3, 1.0, -0.5)
 
 
@@ -21,13 +22,13 @@ def _coast(plant: Plant, seconds: float, y=Y0):
     dt = 1e-3
     for k in range(int(seconds / dt)):
         q = (y[0], y[1])
-        g = arm.gravity(plant.dyn, q)
+        g = arm.gravity(plant.k.dyn, q)
         y = plant.step(k * dt, y, g, dt)
     return y
 
 
 def _ke(y) -> float:
-    return arm.kinetic_energy(P, (y[0], y[1]), (y[2], y[3]))
+    return arm.kinetic_energy(PK, (y[0], y[1]), (y[2], y[3]))
 
 
 def test_drag_dissipates_energy_and_dry_arm_keeps_it() -> None:
@@ -40,7 +41,7 @@ def test_drag_dissipates_energy_and_dry_arm_keeps_it() -> None:
 def test_buoyancy_reduces_the_gravity_load() -> None:
     plant = Plant(P, water=WaterParams(enabled=True, buoyancy=0.4))
     q = (0.3, 0.5)
-    assert np.allclose(arm.gravity(plant.dyn, q), 0.6 * np.array(arm.gravity(P, q)))
+    assert np.allclose(arm.gravity(plant.k.dyn, q), 0.6 * np.array(arm.gravity(PK, q)))
 
 
 def test_a_current_pushes_a_resting_arm_along_it() -> None:
@@ -49,7 +50,7 @@ def test_a_current_pushes_a_resting_arm_along_it() -> None:
     q = (math.pi / 3, math.pi / 3)
     tau_h = plant.hydro_torque(0.0, q, (0.0, 0.0))
     # joint torque of a +x force at the end effector and elbow: J^T [f, 0]
-    j = arm.jacobian(P, q)
+    j = arm.jacobian(PK, q)
     assert np.sign(tau_h[0]) == np.sign(j[0]) and np.sign(tau_h[1]) == np.sign(j[1])
     assert plant.hydro_torque(0.0, q, (0.0, 0.0)) != (0.0, 0.0)
 

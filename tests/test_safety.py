@@ -33,7 +33,7 @@ def test_never_hearing_from_the_other_side_trips_too() -> None:
 
 
 def test_limits_damp_speed_clip_torque_and_zero_nan() -> None:
-    p = SafetyParams(tau_max=(10.0, 5.0), dq_max=(1.0, 1.0), dq_damping=(4.0, 4.0))
+    p = SafetyParams(tau_max=(10.0, 5.0), dq_max=(1.0, 1.0), dq_damping=(4.0, 4.0)).k
     assert limit(p, (3.0, -2.0), (0.5, -0.5)) == ((3.0, -2.0), 0, 0)
     tau, n_dq, n_tau = limit(p, (3.0, 0.0), (2.0, 0.0))  # 1 rad/s over: 4 N m of braking
     assert tau == (-1.0, 0.0) and (n_dq, n_tau) == (1, 0)

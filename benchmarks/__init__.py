@@ -1,0 +1,1 @@
+"""Benchmark baselines kept beside the real code (see ``teleop bench``)."""

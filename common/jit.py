@@ -1,0 +1,97 @@
+"""Compiled kernels from the one Python source of the core (numba, cached on disk).
+
+``@kernel`` marks a pure function of floats, tuples, NamedTuples of floats
+and float64 arrays. With numba it is compiled once (``njit(cache=True)``,
+so a later process loads machine code from ``__pycache__`` instead of
+compiling again); without numba, or with ``TELEOP_JIT=0`` in the
+environment, it stays the plain Python function. Both run the same source,
+and the tests compare them bit for bit, so there is no second copy of any
+equation that could drift.
+
+numba's on-disk cache keys a function on its own file only: a kernel that
+inlines one from another file would keep stale machine code after that file
+changed. So the cache directory is named after a hash of every source file
+of ``common`` (``~/.cache/underwater-teleop/numba-<hash>``, or
+``$TELEOP_NUMBA_CACHE``): any edit to the core starts a fresh cache.
+
+Compiled code follows IEEE 754 like CPython: numba does not fuse or reorder
+floating-point operations unless ``fastmath`` is asked for (it is not), and
+``math.sin``/``exp`` call the same libm. ``python_mode()`` tells which.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def source_hash(root: Path | None = None) -> str:
+    """A short hash of every ``*.py`` file of ``root`` (default: ``common``), names and contents."""
+    h = hashlib.sha256()
+    for p in sorted((root or Path(__file__).parent).glob("*.py")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("TELEOP_NUMBA_CACHE")
+    if base is None:
+        base = os.path.join(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "underwater-teleop")
+    return Path(base) / f"numba-{source_hash()}"
+
+
+if os.environ.get("TELEOP_JIT", "1") != "0":
+    # numba re-reads its config from the environment now and then: set both.
+    os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
+try:
+    import numba
+    from numba.core import config as numba_config
+except ImportError:  # pragma: no cover - numba is a dependency; this keeps the core importable without it
+    numba = None
+
+ENABLED = numba is not None and os.environ.get("TELEOP_JIT", "1") != "0"
+if ENABLED:
+    numba_config.CACHE_DIR = str(cache_dir())
+
+
+def kernel(fn: F) -> F:
+    """Compile ``fn`` with numba (nopython, cached, GIL released) when enabled."""
+    if not ENABLED:
+        return fn
+    return numba.njit(cache=True, nogil=True)(fn)  # type: ignore[no-any-return]
+
+
+def handle(x: Any) -> list[Any]:
+    """``[x]``, as a numba typed list when compiled: it crosses into compiled code as
+    one pointer, where a nested NamedTuple is re-typed field by field on every call
+    (~25 us for a side's parameters). Built by a cached kernel, so a process does not
+    compile the list's methods at start-up (~1 s)."""
+    if not ENABLED:
+        return [x]
+    return _box(x)  # type: ignore[no-any-return]
+
+
+if ENABLED:
+    from numba.typed import List
+
+    @numba.njit(cache=True)
+    def _box(x: Any) -> Any:
+        out = List()
+        out.append(x)
+        return out
+
+
+def python_mode() -> bool:
+    """True when kernels run as plain Python (no numba, or TELEOP_JIT=0)."""
+    return not ENABLED
+
+
+def py(fn: Any) -> Callable[..., Any]:
+    """The plain Python function behind a kernel (itself when not compiled)."""
+    return getattr(fn, "py_func", fn)

@@ -1,0 +1,143 @@
+"""The compiled core is the Python core: same source, same bits, and the compiled loop equals the stepped one."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common import jit
+from common.channel import LinkParams
+from common.config import from_dict
+from common.linkplan import _plan_per_packet, plan
+from common.lockstep import SimResult, simulate
+from common.stepwise import simulate_stepwise
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Every branch of the core at least once: all controllers below, water, grid rules, a
+# sinusoidal disturbance, every channel impairment, a watchdog trip, a clipped torque
+# and a divergent run.
+CASES = {
+    "paper": {"sim": {"duration": 1.5}},
+    "wet": {
+        "sim": {"duration": 1.0, "plant_substeps": 2},
+        "slave": {
+            "water": {"enabled": True, "buoyancy": 0.3, "drag_linear": 1.0, "drag_quadratic": 2.0,
+                      "current_velocity": [0.1, 0.0], "current_amplitude": [0.05, 0.0], "current_omega": 0.5},
+            "disturbance": {"constant": [1.0, 1.0], "amplitude": [0.5, 0.2], "omega": 3.0},
+        },
+        "anfis": {"centres": "grid", "grid_points": 2},
+    },
+    "lossy": {
+        "sim": {"duration": 1.0},
+        "channel": {
+            "m2s": {"loss": 0.2, "duplicate": 0.1, "corrupt": 0.05, "order": "fifo",
+                    "delay": {"model": "paretonormal"}},
+            "s2m": {"loss_model": "gilbert_elliott", "ge_p": 0.05, "ge_r": 0.2, "rate": 100000.0,
+                    "delay": {"model": "ou"}},
+        },
+    },
+    "watchdog": {
+        "sim": {"duration": 1.0},
+        "channel": {"m2s": {"delay": {"model": "constant", "mean": 0.4}}},
+        "slave": {"safety": {"tau_max": [20.0, 20.0]}},
+    },
+    "divergent": {"sim": {"duration": 3.0}, "impedance": {"K": [1e6, 1e6], "B": [0.01, 0.01]}},
+}  # fmt: skip
+RUNS = [("paper", c) for c in ("anfis-dob", "anfis", "dob", "rbf", "pid", "nominal")] + [
+    ("wet", "anfis-dob"), ("wet", "pid"), ("lossy", "anfis-dob"), ("watchdog", "dob"),
+    ("divergent", "anfis-dob"), ("divergent", "pid"),
+]  # fmt: skip
+
+
+def _run_all(sim=simulate) -> dict[tuple[str, str], SimResult]:
+    return {(case, c): sim(from_dict(CASES[case]), c, seed=7) for case, c in RUNS}
+
+
+def _assert_same(a: SimResult, b: SimResult, what: str) -> None:
+    for name in a.__dataclass_fields__:
+        x, y = getattr(a, name), getattr(b, name)
+        if isinstance(x, dict) and isinstance(next(iter(x.values()), None), np.ndarray):
+            assert x.keys() == y.keys(), (what, name)
+            for k in x:
+                assert np.array_equal(x[k], y[k], equal_nan=True), (what, name, k)
+        elif isinstance(x, np.ndarray):
+            assert np.array_equal(x, y, equal_nan=True), (what, name)
+        else:
+            assert x == y, (what, name, x, y)
+
+
+def test_the_cases_reach_what_they_are_for() -> None:
+    runs = _run_all()
+    assert runs[("divergent", "anfis-dob")].diverged and runs[("divergent", "pid")].diverged
+    assert runs[("watchdog", "dob")].safety["slave"]["watchdog_trips"] >= 1
+    assert runs[("divergent", "pid")].safety["slave"]["tau_clipped"] > 0
+    rej = runs[("lossy", "anfis-dob")].receivers["slave"]["rejected"]
+    assert rej.get("bad_checksum", 0) > 0 and rej.get("duplicate", 0) > 0
+    assert runs[("lossy", "anfis-dob")].channel["m2s"]["dropped"]["loss"] > 0
+
+
+@pytest.mark.skipif(jit.python_mode(), reason="numba is off: nothing to compare against")
+def test_compiled_kernels_are_bit_identical_to_the_same_source_run_as_python(tmp_path: Path) -> None:
+    out = tmp_path / "python.pkl"
+    script = (
+        "import pickle, sys; sys.path.insert(0, sys.argv[2]); from tests.test_kernels import _run_all; "
+        "pickle.dump(_run_all(), open(sys.argv[1], 'wb'))"
+    )
+    env = {**os.environ, "TELEOP_JIT": "0"}
+    subprocess.run([sys.executable, "-c", script, str(out), str(ROOT)], check=True, env=env, timeout=600)
+    with out.open("rb") as f:
+        python = pickle.load(f)
+    compiled = _run_all()
+    for key in RUNS:
+        _assert_same(python[key], compiled[key], f"{key} python vs compiled")
+
+
+def test_the_compiled_loop_equals_the_processes_parts_stepped_from_python() -> None:
+    """Side handles + SimLink + real packets + Receiver, tick by tick, against the compiled loop."""
+    stepped, looped = _run_all(simulate_stepwise), _run_all()
+    for key in RUNS:
+        _assert_same(stepped[key], looped[key], f"{key} stepwise vs compiled loop")
+
+
+@pytest.mark.parametrize(
+    "link",
+    [
+        LinkParams(),
+        LinkParams(order="fifo"),
+        LinkParams(delay=from_dict({"channel": {"m2s": {"delay": {"model": "uniform", "low": 0.01, "high": 0.3}}}})
+                   .channel.m2s.delay),
+        LinkParams(delay=from_dict({"channel": {"m2s": {"delay": {"model": "constant", "mean": 0.05}}}})
+                   .channel.m2s.delay, order="fifo"),
+    ],
+)  # fmt: skip
+def test_vectorized_fates_are_the_per_packet_ones(link: LinkParams) -> None:
+    n, dt = 5000, 1e-3
+    fast = plan(link, np.random.default_rng(3), n, dt)
+    slow = _plan_per_packet(link, np.random.default_rng(3), n, np.arange(n) * dt, None)
+    for a, b, name in zip(fast, slow, fast._fields):
+        assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True), name
+
+
+def test_a_queue_limit_the_vectorized_draw_would_break_falls_back_to_per_packet() -> None:
+    link = LinkParams(limit=50)  # 0.1 s delays at 1 kHz: ~100 packets in flight, the limit bites
+    p = plan(link, np.random.default_rng(3), 3000, 1e-3)
+    assert np.count_nonzero(p.dropped == 2) > 0  # queue_full
+
+
+def test_the_cache_is_keyed_on_the_whole_core(tmp_path: Path) -> None:
+    """numba keys a cached function on its own file; an edit to a file it inlines must start a new cache."""
+    assert jit.source_hash() in str(jit.cache_dir())
+    for p in (ROOT / "common").glob("*.py"):
+        (tmp_path / p.name).write_bytes(p.read_bytes())
+    before = jit.source_hash(tmp_path)
+    assert before == jit.source_hash()
+    arm = tmp_path / "arm.py"
+    arm.write_text(arm.read_text() + "\n# an edit\n")
+    assert jit.source_hash(tmp_path) != before
