@@ -10,6 +10,7 @@ lengths and out-of-range values raise ``ConfigError("section.key: why")``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 import typing
@@ -131,9 +132,14 @@ def _convert(tp: Any, value: Any, key: str, default: Any) -> Any:
     raise ConfigError(f"{key}: unsupported type {tp!r}")  # a bug in a dataclass, not in the file
 
 
+@functools.cache
+def _fields(cls: type) -> tuple[dict[str, Any], list[str]]:
+    """Type hints and field names of a config dataclass (resolving hints is slow: ~0.1 ms)."""
+    return typing.get_type_hints(cls), [f.name for f in dataclasses.fields(cls)]
+
+
 def _build(cls: type, data: dict[str, Any], prefix: str, default: Any) -> Any:
-    hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
+    hints, names = _fields(cls)
     for k in data:
         if k not in names:
             where = f"{prefix}.{k}" if prefix else k

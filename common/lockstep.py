@@ -101,18 +101,20 @@ RECEIVED, ACCEPTED, HAS_LATEST, LATEST, ARRIVAL, REJECTED = 0, 1, 2, 3, 4, 5
 REJECTS = (*CORRUPT_REASONS, "non_finite", "stale", "duplicate")
 NON_FINITE, STALE, DUPLICATE = 3, 4, 5
 RX_STATE = REJECTED + len(REJECTS)
-# A sent state, as the codec carries it: t, q, dq, x, dx, ddx, f_meas, f_est, and whether all are finite.
-H_T, H_DX, H_DDX, H_FINITE, HISTORY = 0, 7, 9, 15, 16
+# What a receiver needs of each sent state: its send time, the two signals the
+# coupling uses (dx, ddx) and whether every field the codec carries is finite.
+H_T, H_DX, H_DDX, H_FINITE, HISTORY = 0, 1, 3, 5, 6
 
 
 @kernel
 def _store(hist: np.ndarray, k: int, t: float, o: TickOut) -> None:
     h = hist[k]
-    h[0] = t
+    h[H_T] = t
+    h[H_DX], h[H_DX + 1] = o.dx
+    h[H_DDX], h[H_DDX + 1] = o.ddx
     fields = (o.q, o.dq, o.x, o.dx, o.ddx, o.f_meas, o.f_est)
     ok = math.isfinite(t)
     for i in range(7):
-        h[1 + 2 * i], h[2 + 2 * i] = fields[i]
         ok = ok and math.isfinite(fields[i][0]) and math.isfinite(fields[i][1])
     h[H_FINITE] = 1.0 if ok else 0.0
 

@@ -31,9 +31,10 @@ from common.lockstep import SimResult
 
 
 def rms_norm(v: np.ndarray) -> float:
+    """sqrt(mean over rows of |row|^2) of ``v`` (N, w); NaN when empty."""
     if len(v) == 0:
         return float("nan")
-    return float(np.sqrt(np.mean(np.sum(v * v, axis=1))))
+    return float(np.sqrt(np.einsum("ij,ij->", v, v) / len(v)))
 
 
 def impedance_error(
