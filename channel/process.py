@@ -40,7 +40,7 @@ from common.linkmodel import LinkModel
 from common.lockstep import channel_rngs, delay_trace
 from common.metrics import delay_stats
 from teleop import origin, topics
-from teleop.clock import RunClock, drop_realtime, set_realtime
+from teleop.clock import RunClock, drop_realtime, freeze_heap, set_realtime
 from teleop.live_log import LiveLog
 from teleop.procmain import serve
 from teleop.sideproc import EVENTS_IN_STATUS, add_common_args
@@ -288,6 +288,7 @@ class ChannelProcess:
             link_q = session.declare_queryable(topics.link(self.run_id), self.on_link_query)
             alive_sub = session.liveliness().declare_subscriber(topics.alive(self.run_id), self.on_alive, history=True)
             token = session.liveliness().declare_token(topics.alive(self.run_id, "channel"))
+            self.note(freeze_heap())
             try:
                 loop.run(should_stop)
             finally:

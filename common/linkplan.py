@@ -43,7 +43,7 @@ class Plan(NamedTuple):
     corrupted: np.ndarray  # (n,) bool: the original was corrupted
 
 
-def _vectorizable(p: LinkParams, dt: float) -> bool:
+def _vectorizable(p: LinkParams) -> bool:
     d = p.delay
     memoryless = d.model in ("normal", "constant", "uniform") and d.correlation == 0.0
     clean = p.loss_model == "bernoulli" and p.loss == 0.0 and p.duplicate == 0.0 and p.corrupt == 0.0
@@ -62,7 +62,7 @@ def _vector_delays(p: LinkParams, rng: np.random.Generator, n: int) -> np.ndarra
 def plan(p: LinkParams, rng: np.random.Generator, n: int, dt: float, trace: np.ndarray | None = None) -> Plan:
     """The fates of the packets sent at t = k * dt, k = 0..n-1 [s]."""
     now = np.arange(n) * dt
-    if _vectorizable(p, dt):
+    if _vectorizable(p):
         due = now + _vector_delays(p, copy.deepcopy(rng), n)
         if p.order == "fifo":
             due = np.maximum.accumulate(due)

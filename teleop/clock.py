@@ -107,6 +107,22 @@ def drop_realtime() -> None:
         pass
 
 
+def freeze_heap() -> str:
+    """Move every object alive now out of the garbage collector's reach (``gc.freeze``).
+
+    Call once, after start-up and before a 1 kHz loop: a full collection of the
+    ~185k objects numba, Zenoh and Rerun leave behind takes ~65 ms on this
+    machine, and CPython starts one on its own whenever enough new objects
+    survive. Frozen objects are never scanned again; the loop's own garbage is
+    still collected (young generations, well under 1 ms).
+    """
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    return f"garbage collector: {gc.get_freeze_count()} start-up objects frozen"
+
+
 def set_realtime(priority: int | None, cpu: int | None) -> list[str]:
     """Apply SCHED_FIFO ``priority`` and CPU affinity; return what was done (raises OSError)."""
     done = []

@@ -36,7 +36,7 @@ from common.lockstep import make_side, safety_stats
 from common.receiver import Receiver
 from common.side import LOG_COLUMNS, Role, Side
 from teleop import origin, topics
-from teleop.clock import RunClock, Ticker, drop_realtime, set_realtime
+from teleop.clock import RunClock, Ticker, drop_realtime, freeze_heap, set_realtime
 from teleop.live_log import LiveLog, side_blueprint, view_points
 from teleop.procmain import serve
 from teleop.stats import summary, write_json
@@ -212,6 +212,7 @@ class SideProcess:
         self.ticker = ticker
         n_end = math.inf if self.args.duration is None else round(self.args.duration / dt)
         prime(self._scratch)  # again in the loop's own thread: microseconds now
+        self.note(freeze_heap())
         k = ticker.first_tick()
         if k > 0:
             self.note(f"joined late: first tick {k} (t = {k * dt:.3f} s); the arm starts from q0 there", "WARN")
