@@ -46,10 +46,6 @@ class ImpedanceParams:
     def k(self) -> Impedance:
         return Impedance(self.H, self.B, self.K)
 
-    def command(self, e: Vec2, de: Vec2, f: Vec2) -> Vec2:
-        """Error acceleration H^-1 (f - B de - K e), (2,) [m/s^2]."""
-        return impedance_command(self.k, e, de, f)
-
     def state_matrices(self) -> tuple[np.ndarray, np.ndarray]:
         """A (4, 4) and Bm (4, 2) of E' = A E + Bm u with E = [e; de] (SPEC 4.4)."""
         hinv = np.diag([1.0 / h for h in self.H])

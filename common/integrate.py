@@ -4,8 +4,8 @@ The state is ``y = (q1, q2, dq1, dq2)`` [rad, rad, rad/s, rad/s]. A step
 evaluates the derivative at ``y``, ``stage(y, a, dt/2)``, ``stage(y, b, dt/2)``
 and ``stage(y, c, dt)``, then ``combine``s the four slopes. The two helpers
 are kernels, so a compiled plant (``common.plant``) calls its derivative
-directly (numba cannot pass closures around); ``rk4_step`` and ``integrate``
-drive them with any Python callable ``deriv(t, y)``.
+directly (numba cannot pass closures around); ``rk4_step`` drives them
+with any Python callable ``deriv(t, y)``.
 """
 
 from __future__ import annotations
@@ -44,11 +44,3 @@ def rk4_step(deriv: Derivative, t: float, y: State, dt: float) -> State:
     c = deriv(t + h2, stage(y, b, h2))
     d = deriv(t + dt, stage(y, c, dt))
     return combine(y, a, b, c, d, dt)
-
-
-def integrate(deriv: Derivative, t: float, y: State, dt: float, substeps: int) -> State:
-    """Advance ``y`` by ``dt`` [s] in ``substeps`` equal RK4 steps."""
-    h = dt / substeps
-    for i in range(substeps):
-        y = rk4_step(deriv, t + i * h, y, h)
-    return y

@@ -90,8 +90,3 @@ if ENABLED:
 def python_mode() -> bool:
     """True when kernels run as plain Python (no numba, or TELEOP_JIT=0)."""
     return not ENABLED
-
-
-def py(fn: Any) -> Callable[..., Any]:
-    """The plain Python function behind a kernel (itself when not compiled)."""
-    return getattr(fn, "py_func", fn)

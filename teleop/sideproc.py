@@ -34,13 +34,14 @@ from common.config import load
 from common.controller import CONTROLLERS
 from common.lockstep import make_side, safety_stats
 from common.receiver import Receiver
-from common.side import LOG_COLUMNS, Role, Side
+from common.side import LOG_COLUMNS, Role
 from teleop import origin, topics
 from teleop.clock import RunClock, Ticker, drop_realtime, freeze_heap, set_realtime
 from teleop.live_log import LiveLog, side_blueprint, view_points
 from teleop.procmain import serve
 from teleop.stats import summary, write_json
 from teleop.tracefile import IOThread, TraceWriter, read_trace, trace_path
+from teleop.warm import prime
 from teleop.zsession import add_zenoh_args, open_session, publisher, zenoh_config
 
 LINGER_S = 0.25  # after the last tick, keep receiving this long [s]
@@ -94,20 +95,6 @@ def parser(role: Role) -> argparse.ArgumentParser:
                    help="busy-wait this long before each deadline instead of sleeping (default: 150)")  # fmt: skip
     add_common_args(p, default_mode="client")
     return p
-
-
-def prime(scratch: Side) -> None:
-    """Call every kernel entry point once on a scratch side, before the clock starts:
-    numba loads each from its cache at its first call (milliseconds each), which must
-    not happen inside the 1 kHz loop."""
-    dt = scratch.dt
-    tick = scratch.control(0.0, None)
-    scratch.advance()
-    scratch.hold()
-    scratch.control(2 * dt, tick.msg, dt)
-    scratch.divergence(tick.msg.x, tick.xd, 1.0, 1.0)
-    elbow_position(scratch.k.plant.arm, tick.msg.q)  # the Rerun arm strip
-    encode(tick.msg)
 
 
 class SideProcess:

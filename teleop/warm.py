@@ -10,10 +10,13 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
+from common.arm import elbow_position
+from common.codec import encode
 from common.config import Config
 from common.controller import CONTROLLERS
 from common.lockstep import make_sides, simulate
 from common.metrics import compute
+from common.side import Side
 
 
 def warm(cfg: Config | None = None) -> float:
@@ -23,10 +26,23 @@ def warm(cfg: Config | None = None) -> float:
     short = replace(c, sim=replace(c.sim, duration=10 * c.sim.dt))
     for name in CONTROLLERS:
         compute(short, simulate(short, name, seed=0))
-    master, slave = make_sides(c, CONTROLLERS[0], 0)
-    for side in (master, slave):
-        tick = side.control(0.0, None)
-        side.advance()
-        side.hold()
-        side.control(2 * c.sim.dt, tick.msg, c.sim.dt)
+    for side in make_sides(c, CONTROLLERS[0], 0):
+        prime(side)
     return time.perf_counter() - t0
+
+
+def prime(scratch: Side) -> None:
+    """Call every kernel a side process's loop calls, once, on a scratch side.
+
+    A process does this before its clock starts (and again in the loop's own
+    thread): numba loads each function from its cache at the first call,
+    milliseconds each, which must not land inside the 1 kHz loop.
+    """
+    dt = scratch.dt
+    tick = scratch.control(0.0, None)
+    scratch.advance()
+    scratch.hold()
+    scratch.control(2 * dt, tick.msg, dt)
+    scratch.divergence(tick.msg.x, tick.xd, 1.0, 1.0)
+    elbow_position(scratch.k.plant.arm, tick.msg.q)  # the Rerun arm strip
+    encode(tick.msg)
