@@ -1,8 +1,10 @@
 """The simulated arm as a plant: rigid-body dynamics plus what acts on it.
 
-Beyond the paper, an arm may be *underwater*: linear + quadratic drag on both
-point masses against an ocean current, and buoyancy that cancels a fraction
-of its weight. The joint-space disturbance ``d(t)`` is the paper's D(s)
+Beyond the paper, an arm may be *underwater*, in one of two models:
+``point`` (linear + quadratic drag on both point masses against an ocean
+current, and buoyancy that cancels a fraction of the weight) or ``morison``
+(``common.hydro``: strip-theory drag along each link, added mass in the
+inertia matrix, buoyancy at each link's centre of buoyancy). The joint-space disturbance ``d(t)`` is the paper's D(s)
 (constant [1, 1] N m on the slave) with an optional sinusoid.
 
 Exogenous inputs (actuator torque, J^T f_ext, d) are held over a control
@@ -13,9 +15,9 @@ on the state and are evaluated at every RK4 stage.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -31,6 +33,7 @@ from common.arm import (
     terms,
     transpose_times,
 )
+from common.hydro import MorisonK, MorisonParams, added_mass, morison_torque
 from common.integrate import State, combine, stage
 from common.jit import kernel
 
@@ -52,7 +55,11 @@ class DisturbanceParams:
 class WaterParams:
     """Underwater environment of an arm (off in the paper scenario).
 
-    Drag on each point mass: f = -(drag_linear v_r + drag_quadratic |v_r| v_r)
+    ``model = "morison"``: the per-link model of ``common.hydro`` with
+    ``morison``'s cylinders, in the same current; ``buoyancy``, ``drag_linear``
+    and ``drag_quadratic`` belong to the point model and must stay 0.
+
+    ``model = "point"``: drag on each point mass: f = -(drag_linear v_r + drag_quadratic |v_r| v_r)
     with v_r the mass's velocity relative to the current [N]; the current is
     current_velocity + current_amplitude * sin(current_omega t) [m/s] plus, when
     ``current_gm_sigma`` > 0, a bounded first-order Gauss-Markov process per axis
@@ -64,6 +71,8 @@ class WaterParams:
     """
 
     enabled: bool = False
+    model: Literal["point", "morison"] = "point"
+    morison: MorisonParams = field(default_factory=MorisonParams)
     buoyancy: float = 0.0
     drag_linear: float = 0.0
     drag_quadratic: float = 0.0
@@ -87,6 +96,15 @@ class WaterParams:
         for name in ("drag_linear", "drag_quadratic", "current_omega"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+        if self.model not in ("point", "morison"):
+            raise ValueError(f"model: must be 'point' or 'morison', got {self.model!r}")
+        if self.model == "morison":
+            for name in ("buoyancy", "drag_linear", "drag_quadratic"):
+                if getattr(self, name) != 0.0:
+                    raise ValueError(
+                        f"{name}: belongs to the point model; the morison model takes its drag and buoyancy "
+                        f"from [morison] (got {getattr(self, name)!r})"
+                    )
 
 
 class PlantK(NamedTuple):
@@ -99,6 +117,8 @@ class PlantK(NamedTuple):
     d_amplitude: Vec2
     d_omega: float
     wet: bool
+    morison: bool
+    mk: MorisonK
     drag_linear: float
     drag_quadratic: float
     current_velocity: Vec2
@@ -133,7 +153,9 @@ def plant_params(arm: ArmParams, disturbance: DisturbanceParams, water: WaterPar
     # Buoyancy is reduced effective gravity on both point masses.
     dyn = replace(arm, g=arm.g * (1.0 - water.buoyancy)) if water.enabled else arm
     w, d = water, disturbance
-    return PlantK(arm.k, dyn.k, d.constant, d.amplitude, d.omega, w.enabled, w.drag_linear, w.drag_quadratic,
+    morison = w.enabled and w.model == "morison"
+    return PlantK(arm.k, dyn.k, d.constant, d.amplitude, d.omega, w.enabled, morison, w.morison.k(arm.k),
+                  w.drag_linear, w.drag_quadratic,
                   w.current_velocity, w.current_amplitude, w.current_omega, gauss_markov(w), substeps)  # fmt: skip
 
 
@@ -174,7 +196,10 @@ def _drag(v: Vec2, current: Vec2, c_lin: float, c_quad: float) -> Vec2:
 
 @kernel
 def hydro_torque(pk: PlantK, t: float, q: Vec2, dq: Vec2) -> Vec2:
-    """Joint torque of drag on both point masses [N m] (zero when dry)."""
+    """Joint torque of the water [N m] (zero when dry): the point model's drag, or the
+    Morison model's drag, buoyancy and added-mass velocity terms."""
+    if pk.morison:
+        return morison_torque(pk.mk, pk.arm, q, dq, current(pk, t))
     if not pk.wet or (pk.drag_linear == 0.0 and pk.drag_quadratic == 0.0):
         return (0.0, 0.0)
     cur = current(pk, t)
@@ -202,6 +227,9 @@ def acceleration(pk: PlantK, t: float, k: ArmTerms, dq: Vec2, u: Vec2) -> Vec2:
     whose terms (of ``pk.dyn``) are ``k``."""
     h = hydro_torque(pk, t, k.q, dq) if pk.wet else (0.0, 0.0)
     m, c, g = k.M, k.Cdq, k.G
+    if pk.morison:
+        a = added_mass(pk.mk, pk.arm, k.q)
+        m = (m[0] + a[0], m[1] + a[1], m[2] + a[2], m[3] + a[3])
     return solve(m, (u[0] + h[0] - c[0] - g[0], u[1] + h[1] - c[1] - g[1]))
 
 
@@ -209,7 +237,9 @@ def acceleration(pk: PlantK, t: float, k: ArmTerms, dq: Vec2, u: Vec2) -> Vec2:
 def derivative(pk: PlantK, t: float, s: State, u: Vec2) -> State:
     """dy/dt of the state ``s`` (4,) under the held generalized force ``u`` (2,) [N m]."""
     q, dq = (s[0], s[1]), (s[2], s[3])
-    if pk.wet:
+    if pk.morison:  # the added mass changes M: not forward_dynamics' rigid-arm shortcut
+        a = acceleration(pk, t, terms(pk.dyn, q, dq), dq, u)
+    elif pk.wet:
         h = hydro_torque(pk, t, q, dq)
         a = forward_dynamics(pk.dyn, q, dq, (u[0] + h[0], u[1] + h[1]))
     else:
@@ -251,7 +281,7 @@ class Plant:
         return disturbance(self.k, t)
 
     def hydro_torque(self, t: float, q: Vec2, dq: Vec2) -> Vec2:
-        """Joint torque of drag on both point masses [N m] (zero when dry)."""
+        """Joint torque of the water [N m] (zero when dry)."""
         return hydro_torque(self.k, t, q, dq)
 
     def terms(self, q: Vec2, dq: Vec2) -> ArmTerms:

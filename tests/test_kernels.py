@@ -21,7 +21,7 @@ from common.stepwise import simulate_stepwise
 ROOT = Path(__file__).resolve().parents[1]
 
 # Every branch of the core at least once: all controllers below, water, grid rules, a
-# sinusoidal disturbance, every channel impairment, a watchdog trip, a clipped torque,
+# sinusoidal disturbance, the Morison water, every channel impairment, a watchdog trip, a clipped torque,
 # a divergent run, position-force with a viscous environment, wave variables, and
 # pd-damping with the spring-damper hand, tdpa against a wall, and a force-sensorless slave.
 CASES = {
@@ -35,6 +35,12 @@ CASES = {
             "disturbance": {"constant": [1.0, 1.0], "amplitude": [0.5, 0.2], "omega": 3.0},
         },
         "anfis": {"centres": "grid", "grid_points": 2},
+    },
+    "morison": {
+        "sim": {"duration": 1.0},
+        "slave": {"water": {"enabled": True, "model": "morison", "current_velocity": [0.1, -0.05],
+                            "current_gm_sigma": 0.05, "current_gm_horizon_s": 60.0}},
+        "coupling": {"architecture": "position-force", "environment": "viscous"},
     },
     "lossy": {
         "sim": {"duration": 1.0},
@@ -66,7 +72,7 @@ CASES = {
                                                           "force_source": "estimated"}},
 }  # fmt: skip
 RUNS = [("paper", c) for c in ("anfis-dob", "anfis", "dob", "rbf", "pid", "nominal")] + [
-    ("wet", "anfis-dob"), ("wet", "pid"), ("lossy", "anfis-dob"), ("watchdog", "dob"),
+    ("wet", "anfis-dob"), ("wet", "pid"), ("morison", "anfis-dob"), ("lossy", "anfis-dob"), ("watchdog", "dob"),
     ("divergent", "anfis-dob"), ("divergent", "pid"), ("position-force", "anfis-dob"), ("position-force", "pid"),
     ("wave", "anfis-dob"), ("pd-damping", "anfis-dob"), ("tdpa", "anfis-dob"), ("sensorless", "dob"),
 ]  # fmt: skip
