@@ -16,6 +16,23 @@ All are RMS over the run's ticks of a Euclidean norm (units in the key):
 - ``*_tau_rms_nm``: control effort; ``*_weight_norm_final``: |W|_F at the end.
 - ``delay_*_s``: the delays the channel applied, with a KS statistic and
   p-value against the configured law where it is continuous.
+
+Beyond the paper:
+
+- ``position_drift_m``: |mean of x_m(t - T) - x_s(t)| over the last quarter of
+  the run, T the median master-to-slave delay: the offset that stays once the
+  transport lag is taken out (what wave variables are known to leave).
+- ``operator_energy_j`` = integral of f_h . dx_m (work the operator did on the
+  master) and ``environment_energy_j`` = -integral of f_e . dx_s (work the slave
+  did on its environment) [J].
+- ``channel_energy_j`` and its running minimum ``channel_energy_min_j`` [J]: the
+  energy that entered the channel through its two ports, master port
+  -f_c . dx_m (f_c the force the channel puts on the master) plus slave port
+  f_e . dx_sd (the velocity command it gives the slave; position-force, wave
+  and tdpa) or -f_e . dx_s (the force it gives the slave: ``paper``). A
+  passive channel keeps it >= 0 at all times; pd-damping couples joints, so
+  None there.
+- ``transparency`` (runs with the chirp operator): ``common.transparency``.
 """
 
 from __future__ import annotations
@@ -30,6 +47,7 @@ from common.channel import DelayParams
 from common.config import Config
 from common.impedance import ideal_error_trajectory
 from common.lockstep import SimResult
+from common.transparency import transparency
 
 
 def rms_norm(v: np.ndarray) -> float:
@@ -103,13 +121,45 @@ def compute(cfg: Config, r: SimResult) -> dict[str, Any]:
         "diverged": r.diverged,
         "diverged_reason": r.diverged_reason,
         "steps": r.steps,
+        **exchange(cfg, r),
         "delay_m2s_s": delay_stats(r.delays_m2s[:, 1], cfg.channel.m2s.delay),
         "delay_s2m_s": delay_stats(r.delays_s2m[:, 1], cfg.channel.s2m.delay),
         "channel": r.channel,
         "receivers": r.receivers,
         "safety": r.safety,
     }
+    h = cfg.coupling.human
+    if h.model == "chirp" and r.steps > 1 and not r.diverged:
+        out["transparency"] = transparency(r.t, m, s, np.asarray(h.amplitude, float), h.chirp_f0, h.chirp_f1)
     return _clean(out)
+
+
+def exchange(cfg: Config, r: SimResult) -> dict[str, Any]:
+    """Position drift and the energies at the ports (see the module docstring)."""
+    m, s, dt = r.master, r.slave, cfg.sim.dt
+    n = len(r.t)
+    if n < 2:
+        return {"position_drift_m": None, "operator_energy_j": None, "environment_energy_j": None,
+                "channel_energy_j": None, "channel_energy_min_j": None}  # fmt: skip
+    lag = round(float(np.median(r.delays_m2s[:, 1])) / dt) if len(r.delays_m2s) else 0
+    lag = min(lag, n - 1)
+    tail = max(lag, n - max(1, n // 4))
+    drift = m["x"][tail - lag : n - lag] - s["x"][tail:]
+    dot = np.einsum  # row-wise dot products: np.einsum("ij,ij->i", a, b)
+    f_c, f_e = m["f_coupling"], s["f_coupling"]
+    arch = cfg.coupling.architecture
+    channel = None
+    if arch != "pd-damping":
+        p_m = -dot("ij,ij->i", f_c, m["dx"])
+        p_s = -dot("ij,ij->i", f_e, s["dx"]) if arch == "paper" else dot("ij,ij->i", f_e, s["dxd"])
+        channel = np.cumsum(p_m + p_s) * dt
+    return {
+        "position_drift_m": float(np.linalg.norm(drift.mean(axis=0))) if len(drift) else None,
+        "operator_energy_j": float(dot("ij,ij->", m["f_meas"], m["dx"]) * dt),
+        "environment_energy_j": float(-dot("ij,ij->", f_e, s["dx"]) * dt),
+        "channel_energy_j": None if channel is None else float(channel[-1]),
+        "channel_energy_min_j": None if channel is None else float(min(0.0, channel.min())),
+    }
 
 
 def _clean(v: Any) -> Any:

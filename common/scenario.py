@@ -47,28 +47,42 @@ class HumanForceParams:
     at once on the master it holds; only the operator's intent lags. Defaults:
     200 N/m and 10 N s/m, the low end of a relaxed human hand's measured
     impedance (Tsuji et al., Biol. Cybern. 72, 1995: 200-700 N/m, 5-20 N s/m),
-    and a 0.15 s visuomotor reaction time.
+    and a 0.15 s visuomotor reaction time. ``chirp``: the open-loop force with
+    the sine swept in frequency, for measuring transparency (Lawrence 1993):
+    f_h = offset + amplitude * sin(phi(t)), phi a logarithmic sweep from
+    ``chirp_f0`` to ``chirp_f1`` [Hz] over ``chirp_s`` [s] (then ``chirp_f1``
+    on): phi(t) = 2 pi f0 L (e^(t/L) - 1), L = chirp_s / ln(f1/f0).
     """
 
     offset: tuple[float, float] = (10.0, 0.0)
     amplitude: tuple[float, float] = (10.0, 0.0)
     omega: float = 0.1
-    model: Literal["open-loop", "spring-damper"] = "open-loop"
+    model: Literal["open-loop", "spring-damper", "chirp"] = "open-loop"
     stiffness: float = 200.0
     damping: float = 10.0
     reaction_s: float = 0.15
+    chirp_f0: float = 0.1
+    chirp_f1: float = 5.0
+    chirp_s: float = 20.0
 
     def __post_init__(self) -> None:
-        if self.model not in ("open-loop", "spring-damper"):
-            raise ValueError(f"model: must be 'open-loop' or 'spring-damper', got {self.model!r}")
+        if self.model not in ("open-loop", "spring-damper", "chirp"):
+            raise ValueError(f"model: must be 'open-loop', 'spring-damper' or 'chirp', got {self.model!r}")
         for name in ("stiffness", "damping", "reaction_s"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+        if not 0.0 < self.chirp_f0 <= self.chirp_f1 <= 100.0:
+            raise ValueError(f"chirp_f0, chirp_f1: need 0 < chirp_f0 <= chirp_f1 <= 100 Hz, "
+                             f"got {self.chirp_f0!r}, {self.chirp_f1!r}")  # fmt: skip
+        if not self.chirp_s > 0.0:
+            raise ValueError(f"chirp_s: must be > 0 s, got {self.chirp_s!r}")
 
     @cached_property
     def k(self) -> Human:
+        ratio = math.log(self.chirp_f1 / self.chirp_f0)
         return Human(self.offset, self.amplitude, self.omega, self.model == "spring-damper", self.stiffness,
-                     self.damping, self.reaction_s)  # fmt: skip
+                     self.damping, self.reaction_s, self.model == "chirp", self.chirp_f0, self.chirp_f1,
+                     self.chirp_s, self.chirp_s / ratio if ratio > 0.0 else 0.0)  # fmt: skip
 
 
 class Human(NamedTuple):
@@ -81,6 +95,21 @@ class Human(NamedTuple):
     stiffness: float
     damping: float
     reaction_s: float
+    chirp: bool
+    f0: float
+    f1: float
+    chirp_s: float
+    chirp_l: float  # chirp_s / ln(f1 / f0) [s]; 0 for a constant frequency
+
+
+@kernel
+def chirp_phase(p: Human, t: float) -> float:
+    """The phase phi(t) [rad] of the logarithmic sweep of ``p`` at ``t`` [s]."""
+    if p.chirp_l == 0.0:
+        return 2.0 * math.pi * p.f0 * t
+    if t <= p.chirp_s:
+        return 2.0 * math.pi * p.f0 * p.chirp_l * (math.exp(t / p.chirp_l) - 1.0)
+    return 2.0 * math.pi * (p.f0 * p.chirp_l * (math.exp(p.chirp_s / p.chirp_l) - 1.0) + p.f1 * (t - p.chirp_s))
 
 
 class Path(NamedTuple):
@@ -123,7 +152,7 @@ def desired(p: Path, t: float) -> tuple[Vec2, Vec2, Vec2]:
 def human_force(p: Human, path: Path, t: float, x: Vec2, dx: Vec2) -> Vec2:
     """The operator's force on the master at ``t`` [s], (2,) [N]; ``x``, ``dx``: the
     master's task position [m] and velocity [m/s] (used by the hand model only)."""
-    s = math.sin(p.omega * t)
+    s = math.sin(chirp_phase(p, t)) if p.chirp else math.sin(p.omega * t)
     f = (p.offset[0] + p.amplitude[0] * s, p.offset[1] + p.amplitude[1] * s)
     if p.hand:
         xi, dxi, _ = desired(path, max(0.0, t - p.reaction_s))

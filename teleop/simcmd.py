@@ -65,14 +65,17 @@ def format_table(metrics: dict[str, Any]) -> str:
 
     head = (
         f"{'controller':<10} {'slave imp':>10} {'master imp':>10} {'m-s pos':>9} {'force':>8} "
-        f"{'DOB':>8} {'diverged':>8} {'wall':>7}"
+        f"{'DOB':>8} {'drift':>7} {'E_ch min':>8} {'Z_t/Z_e':>7} {'diverged':>8} {'wall':>7}"
     )
-    units = f"{'':<10} {'[mm]':>10} {'[mm]':>10} {'[mm]':>9} {'[N]':>8} {'[N m]':>8} {'':>8} {'[s]':>7}"
+    units = (f"{'':<10} {'[mm]':>10} {'[mm]':>10} {'[mm]':>9} {'[N]':>8} {'[N m]':>8} {'[mm]':>7} {'[J]':>8} "
+             f"{'[dB]':>7} {'':>8} {'[s]':>7}")  # fmt: skip
     rows = [head, units, "-" * len(head)]
     for name, m in metrics.items():
         rows.append(
             f"{name:<10} {f(m['slave_impedance_rmse_m'], 1e3):>10} {f(m['master_impedance_rmse_m'], 1e3):>10} "
             f"{f(m['master_slave_rmse_m'], 1e3, '{:.1f}'):>9} {f(m['force_rmse_n']):>8} {f(m['dob_rmse_nm']):>8} "
+            f"{f(m['position_drift_m'], 1e3, '{:.2f}'):>7} {f(m['channel_energy_min_j'], 1.0, '{:.2f}'):>8} "
+            f"{f(m.get('transparency', {}).get('magnitude_error_db'), 1.0, '{:.1f}'):>7} "
             f"{'yes' if m['diverged'] else 'no':>8} {f(m['wall_s'], 1.0, '{:.2f}'):>7}"
         )
     return "\n".join(rows)

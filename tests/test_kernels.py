@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # Every branch of the core at least once: all controllers below, water, grid rules, a
 # sinusoidal disturbance, the Morison water, every channel impairment, a watchdog trip, a clipped torque,
-# a divergent run, position-force with a viscous environment, wave variables, and
+# a divergent run, position-force with a viscous environment, wave variables under a chirp, and
 # pd-damping with the spring-damper hand, tdpa against a wall, and a force-sensorless slave.
 CASES = {
     "paper": {"sim": {"duration": 1.5}},
@@ -62,7 +62,8 @@ CASES = {
         "coupling": {"architecture": "position-force", "environment": "viscous"},
         "channel": {"m2s": {"loss": 0.1}, "s2m": {"delay": {"model": "constant", "mean": 0.3}}},
     },
-    "wave": {"sim": {"duration": 1.0}, "coupling": {"architecture": "wave"}, "channel": {"m2s": {"duplicate": 0.1}}},
+    "wave": {"sim": {"duration": 1.0}, "channel": {"m2s": {"duplicate": 0.1}},
+             "coupling": {"architecture": "wave", "human": {"model": "chirp", "chirp_s": 0.5, "chirp_f1": 20.0}}},
     "pd-damping": {"sim": {"duration": 1.0}, "coupling": {"architecture": "pd-damping",
                                                           "human": {"model": "spring-damper"}}},
     "tdpa": {"sim": {"duration": 1.5}, "coupling": {"architecture": "tdpa", "environment": "wall",
