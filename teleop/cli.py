@@ -101,6 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
     from teleop import sweep
 
     sweep.add_parser(sub)
+    from teleop import compare, report
+
+    compare.add_parser(sub)
+    report.add_parser(sub)
     from teleop import router
 
     router.add_parser(sub)
@@ -200,6 +204,14 @@ def main(argv: list[str] | None = None) -> int:
         from teleop import simcmd
 
         return simcmd.main(cfg, args.controller, args.duration, args.seed, args.out, args.rrd, not args.no_figures)
+    if args.command == "compare":
+        from teleop import compare
+
+        return compare.main(cfg if args.config is not None else None, args)
+    if args.command == "report":
+        from teleop import report
+
+        return report.main(args)
     if args.command == "secure":
         from teleop import secure
 

@@ -89,16 +89,19 @@ def main(
     out: Path,
     rrd: Path | None,
     figures: bool,
+    quiet: bool = False,
 ) -> int:
+    """Run ``controller`` (a name, a comma list, or ``all``) and write DIR; ``quiet``: no table."""
     if duration is not None:
         cfg = replace(cfg, sim=replace(cfg.sim, duration=duration))
-    controllers = list(ALL) if controller == "all" else [controller]
+    controllers = list(ALL) if controller == "all" else [c.strip() for c in controller.split(",") if c.strip()]
     results, metrics = run_controllers(cfg, controllers, seed)
     out.mkdir(parents=True, exist_ok=True)
     doc = {"seed": seed, "config": to_dict(cfg), "results": metrics}
     (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     save_trace(out / "trace.npz", cfg, results)
-    print(format_table(metrics))
+    if not quiet:
+        print(format_table(metrics))
     written = [out / "metrics.json", out / "trace.npz"]
     if figures:
         from teleop.figures import write_figures
@@ -112,6 +115,8 @@ def main(
     for name, m in metrics.items():
         if m["diverged"]:
             print(f"note: {name} diverged after {m['steps']} steps: {m['diverged_reason']}")
+    if quiet:
+        return 0
     print("wrote " + ", ".join(str(p) for p in written if p.suffix != ".png"), end="")
     n_png = sum(1 for p in written if p.suffix == ".png")
     print(f", {n_png} figures in {out / 'figures'}" if n_png else "")
