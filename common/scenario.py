@@ -52,22 +52,31 @@ class HumanForceParams:
     f_h = offset + amplitude * sin(phi(t)), phi a logarithmic sweep from
     ``chirp_f0`` to ``chirp_f1`` [Hz] over ``chirp_s`` [s] (then ``chirp_f1``
     on): phi(t) = 2 pi f0 L (e^(t/L) - 1), L = chirp_s / ln(f1/f0).
+    ``device``: a live operator. The master process reads an input device (a
+    gamepad stick or a mouse, normalized to u in [-1, 1]^2; ``teleop.opinput``)
+    and the hand pulls toward the start of the path offset by it:
+    f_h = stiffness (x_d(0) + device_range * u - x_m) - damping dx_m, plus the
+    open-loop terms. While no device input is live (none found, unplugged, or
+    offline), the hand falls back to the ``spring-damper`` model.
     """
 
     offset: tuple[float, float] = (10.0, 0.0)
     amplitude: tuple[float, float] = (10.0, 0.0)
     omega: float = 0.1
-    model: Literal["open-loop", "spring-damper", "chirp"] = "open-loop"
+    model: Literal["open-loop", "spring-damper", "chirp", "device"] = "open-loop"
     stiffness: float = 200.0
     damping: float = 10.0
     reaction_s: float = 0.15
     chirp_f0: float = 0.1
     chirp_f1: float = 5.0
     chirp_s: float = 20.0
+    device_range: tuple[float, float] = (0.3, 0.3)
 
     def __post_init__(self) -> None:
-        if self.model not in ("open-loop", "spring-damper", "chirp"):
-            raise ValueError(f"model: must be 'open-loop', 'spring-damper' or 'chirp', got {self.model!r}")
+        if self.model not in ("open-loop", "spring-damper", "chirp", "device"):
+            raise ValueError(f"model: must be 'open-loop', 'spring-damper', 'chirp' or 'device', got {self.model!r}")
+        if not all(0.0 <= r <= 2.0 for r in self.device_range):
+            raise ValueError(f"device_range: each must be in [0, 2] m, got {list(self.device_range)!r}")
         for name in ("stiffness", "damping", "reaction_s"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
@@ -80,9 +89,10 @@ class HumanForceParams:
     @cached_property
     def k(self) -> Human:
         ratio = math.log(self.chirp_f1 / self.chirp_f0)
-        return Human(self.offset, self.amplitude, self.omega, self.model == "spring-damper", self.stiffness,
-                     self.damping, self.reaction_s, self.model == "chirp", self.chirp_f0, self.chirp_f1,
-                     self.chirp_s, self.chirp_s / ratio if ratio > 0.0 else 0.0)  # fmt: skip
+        return Human(self.offset, self.amplitude, self.omega, self.model in ("spring-damper", "device"),
+                     self.stiffness, self.damping, self.reaction_s, self.model == "chirp", self.chirp_f0,
+                     self.chirp_f1, self.chirp_s, self.chirp_s / ratio if ratio > 0.0 else 0.0,
+                     self.model == "device", self.device_range)  # fmt: skip
 
 
 class Human(NamedTuple):
@@ -100,6 +110,8 @@ class Human(NamedTuple):
     f1: float
     chirp_s: float
     chirp_l: float  # chirp_s / ln(f1 / f0) [s]; 0 for a constant frequency
+    device: bool
+    device_range: Vec2  # [m] per unit of device input
 
 
 @kernel
@@ -149,12 +161,18 @@ def desired(p: Path, t: float) -> tuple[Vec2, Vec2, Vec2]:
 
 
 @kernel
-def human_force(p: Human, path: Path, t: float, x: Vec2, dx: Vec2) -> Vec2:
+def human_force(p: Human, path: Path, t: float, x: Vec2, dx: Vec2, u: Vec2, live: bool) -> Vec2:
     """The operator's force on the master at ``t`` [s], (2,) [N]; ``x``, ``dx``: the
-    master's task position [m] and velocity [m/s] (used by the hand model only)."""
+    master's task position [m] and velocity [m/s] (used by the hand models only);
+    ``u`` (2,) [-]: the input device's reading, used when ``live``."""
     s = math.sin(chirp_phase(p, t)) if p.chirp else math.sin(p.omega * t)
     f = (p.offset[0] + p.amplitude[0] * s, p.offset[1] + p.amplitude[1] * s)
-    if p.hand:
+    if p.device and live:
+        x0 = desired(path, 0.0)[0]
+        g = (x0[0] + p.device_range[0] * u[0], x0[1] + p.device_range[1] * u[1])
+        f = (f[0] + p.stiffness * (g[0] - x[0]) - p.damping * dx[0],
+             f[1] + p.stiffness * (g[1] - x[1]) - p.damping * dx[1])  # fmt: skip
+    elif p.hand:
         xi, dxi, _ = desired(path, max(0.0, t - p.reaction_s))
         f = (f[0] + p.stiffness * (xi[0] - x[0]) + p.damping * (dxi[0] - dx[0]),
              f[1] + p.stiffness * (xi[1] - x[1]) + p.damping * (dxi[1] - dx[1]))  # fmt: skip

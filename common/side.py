@@ -44,6 +44,7 @@ from common.coupling import (
     master_coupling,
     no_remote,
     remote_of,
+    set_operator_input,
     slave_coupling,
 )
 from common.jit import entry, handle, kernel
@@ -384,6 +385,11 @@ class Side:
         msg = StateMsg(self.kind, round(t / self.dt), t, o.q, o.dq, o.x, o.dx, o.ddx, o.f_meas, o.f_est, self.run_tag,
                        o.wave, o.energy)  # fmt: skip
         return Tick(msg, tuple(self._log.tolist()), o.xd, o.dxd, event)
+
+    def set_operator_input(self, u: Vec2 | None) -> None:
+        """The live operator's device reading for the next ticks, (2,) in [-1, 1] (master,
+        ``coupling.human.model = "device"``); None: no live input, the hand model drives."""
+        set_operator_input(self.st.s[COUPLING : COUPLING + COUPLING_STATE], u)
 
     def advance(self) -> None:
         """Integrate the plant over one period with the last tick's inputs held.

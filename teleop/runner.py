@@ -88,6 +88,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="zenoh JSON5 config given to all three processes",
     )
     r.add_argument("--pin", action="store_true", help="pin master to CPU 0 and slave to CPU 1")
+    r.add_argument("--input", default=None, metavar="SPEC",
+                   help="the master's live operator input (coupling.human.model = 'device'): auto, "
+                        "evdev:PATH, script:FILE or none (default: auto under that model)")  # fmt: skip
     r.add_argument(
         "--secure",
         type=Path,
@@ -291,6 +294,12 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
     try:
         mode, arg = parse_rerun(args.rerun)
         run_id = topics.check_run_id(args.run_id or f"run-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:4]}")
+        if getattr(args, "input", None) is not None:  # a bad --input stops the run before any process starts
+            from teleop.sideproc import operator_input
+
+            source = operator_input(args.input, cfg.coupling.human.model)
+            if source is not None:
+                source.close()
     except ValueError as err:
         print(f"teleop run: {err}", file=sys.stderr)
         return 2
@@ -389,6 +398,8 @@ class Launch:
                 own += ["--rt-priority", str(args.rt_priority), "--spin-us", "0"]
             if getattr(args, "pin", False):
                 own += ["--cpu", "0" if name == "master" else "1"]
+            if name == "master" and getattr(args, "input", None) is not None:
+                own += ["--input", args.input]
         return [*py, name, *own, *self.common, "--out", str(out), *self.zconf(name), *extra]
 
 

@@ -35,7 +35,7 @@ from common.controller import CONTROLLERS
 from common.lockstep import make_side, safety_stats
 from common.receiver import Receiver
 from common.side import LOG_COLUMNS, Role
-from teleop import origin, topics
+from teleop import opinput, origin, topics
 from teleop.clock import RunClock, Ticker, drop_realtime, freeze_heap, set_realtime
 from teleop.live_log import LiveLog, side_blueprint, view_points
 from teleop.procmain import serve
@@ -93,8 +93,21 @@ def parser(role: Role) -> argparse.ArgumentParser:
     p.add_argument("--cpu", type=int, default=None, metavar="N", help="pin the process to CPU N")
     p.add_argument("--spin-us", type=float, default=150.0, metavar="US",
                    help="busy-wait this long before each deadline instead of sleeping (default: 150)")  # fmt: skip
+    if role == "master":
+        p.add_argument("--input", default=None, metavar="SPEC",
+                       help="live operator input (coupling.human.model = 'device'): auto (default: the first "
+                            "joystick, else mouse), evdev:PATH, script:FILE (t,u_x,u_y rows) or none")  # fmt: skip
     add_common_args(p, default_mode="client")
     return p
+
+
+def operator_input(spec: str | None, model: str) -> opinput.EvdevInput | opinput.ScriptInput | None:
+    """The master's input source: ``spec`` (default ``auto`` under the device model, else none)."""
+    if spec is None:
+        spec = "auto" if model == "device" else "none"
+    elif spec != "none" and model != "device":
+        raise ValueError(f"--input {spec}: needs coupling.human.model = 'device' (it is {model!r})")
+    return opinput.open_input(spec)
 
 
 class SideProcess:
@@ -125,6 +138,13 @@ class SideProcess:
         self.rx_trace = TraceWriter(trace_path(out, role, "rx"), ("seq", "delay_s"), io=self.io)
         rrd = None if args.no_rerun else out / f"{role}.rrd"
         self.log = LiveLog(role, self.run_id, rrd, None if args.no_rerun else args.rerun_url, mode="pump")
+        model = self.cfg.coupling.human.model
+        self.input = operator_input(getattr(args, "input", None), model) if role == "master" else None
+        self.input_live = False
+        if role == "master" and model == "device":
+            what = self.input.describe() if self.input else "no input device found"
+            self.events.append({"t": None, "level": "INFO", "text": f"operator input: {what}"})
+            print(f"[{role}] operator input: {what}; the hand model drives while it is not live", file=sys.stderr)
 
     # -------------------------------------------------------------- callbacks
 
@@ -217,6 +237,8 @@ class SideProcess:
                 if k >= n_end:
                     break
             t = k * dt
+            if self.input is not None:
+                self._poll_input(t)
             tick = side.control(t, rx.latest, rx.latest_arrival)
             if tick.event is not None:
                 self.note(tick.event, "WARN" if "tripped" in tick.event else "INFO")
@@ -245,6 +267,17 @@ class SideProcess:
                 break
             log.pump(t)  # at most one Rerun send, in the slack before the next deadline
             k += 1
+
+    def _poll_input(self, t: float) -> None:
+        """The operator device's newest reading into the side; a change of liveness is an event."""
+        u = self.input.poll(t)
+        self.side.set_operator_input(u)
+        if (u is not None) != self.input_live:
+            self.input_live = u is not None
+            if self.input_live:
+                self.note(f"operator input live ({self.input.describe()})")
+            else:
+                self.note("operator input lost; the hand model drives", "WARN")
 
     def _status(self, t: float) -> dict[str, Any]:
         """Once a second: counters and the last second's lateness (one percentile, ~50 us)."""
@@ -328,6 +361,8 @@ class SideProcess:
         }
 
     def close(self) -> None:
+        if self.input is not None:
+            self.input.close()
         self.trace.close()
         self.rx_trace.close()
         self.log.close()
