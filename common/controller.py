@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from common.arm import Arm, ArmParams, ArmTerms, Mat2, Vec2, mat_times, terms, transpose_times
+from common.arm import Arm, ArmParams, ArmTerms, Mat2, Trig, Vec2, mat_times, terms_trig, transpose_times, trig
 from common.dob import DobK, DobParams, dob_applied, dob_estimate, dob_hold, dob_params, dob_state
 from common.fuzzy import AdaptiveParams, BasisK, BasisState, Vec4, basis_adapt, basis_output, basis_params, basis_state
 from common.impedance import IdealK, Impedance, ImpedanceParams, ideal_coefficients, ideal_step, impedance_command
@@ -183,17 +183,19 @@ def _ideal_step(k: PidK, s: np.ndarray, f: Vec2) -> None:
 
 @kernel
 def control_update(
-    k: CtrlK, st: CtrlState, q: Vec2, dq: Vec2, xd: Vec2, dxd: Vec2, ddxd: Vec2, f_ext: Vec2, z: Vec4, q_ref: Vec2
-) -> tuple[ControlOutput, ArmTerms]:
+    k: CtrlK, st: CtrlState, q: Vec2, dq: Vec2, xd: Vec2, dxd: Vec2, ddxd: Vec2, f_ext: Vec2, z: Vec4, q_ref: Vec2,
+    sc: Trig,
+) -> tuple[ControlOutput, ArmTerms]:  # fmt: skip
     """One control tick, and the nominal-model terms it used.
 
     q, dq: measured joint state (2,) [rad, rad/s]; xd, dxd, ddxd: desired
     task path (2,) [m, m/s, m/s^2]; f_ext: the task force in the impedance
     balance (2,) [N] (master f_h + F_s_hat, slave f_e); z: ANFIS input (4,);
     q_ref: the remote joint position (2,) [rad] the pd-damping law pulls toward
-    (tau = G_hat - Kp (q - q_ref) - B dq, Nuno et al.), in place of the impedance law.
+    (tau = G_hat - Kp (q - q_ref) - B dq, Nuno et al.), in place of the impedance law;
+    sc: ``common.arm.trig(q)``, shared with the caller's own terms.
     """
-    t = terms(k.nominal, q, dq)
+    t = terms_trig(k.nominal, q, dq, sc)
     x, dx, j, m, cdq, g = t.x, t.dx, t.J, t.M, t.Cdq, t.G
     e = (x[0] - xd[0], x[1] - xd[1])
     de = (dx[0] - dxd[0], dx[1] - dxd[1])
@@ -260,7 +262,7 @@ class ImpedanceController:
         self, q: Vec2, dq: Vec2, xd: Vec2, dxd: Vec2, ddxd: Vec2, f_ext: Vec2, z: Vec4, q_ref: Vec2 = (0.0, 0.0)
     ) -> ControlOutput:
         """One control tick (see ``control_update``)."""
-        out, self.last_terms = control_update(self.k, self.st, q, dq, xd, dxd, ddxd, f_ext, z, q_ref)
+        out, self.last_terms = control_update(self.k, self.st, q, dq, xd, dxd, ddxd, f_ext, z, q_ref, trig(q))
         return out
 
     def applied(self, tau: Vec2, jac: Mat2, f_ext: Vec2) -> None:

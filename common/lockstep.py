@@ -189,9 +189,9 @@ def _run(
         i_m = _deliver(rx_m, hist_s, s2m, i_m, k, t, max_age)
         i_s = _deliver(rx_s, hist_m, m2s, i_s, k, t, max_age)
         has, r, r_t, at = _remote(rx_m, hist_s)
-        om = side_control(km, sm, t, has, r, r_t, at, log_m[k])
+        om = side_control(km, sm, t, has, r, r_t, at, log_m[:, k])
         has, r, r_t, at = _remote(rx_s, hist_m)
-        os_ = side_control(ks, ss, t, has, r, r_t, at, log_s[k])
+        os_ = side_control(ks, ss, t, has, r, r_t, at, log_s[:, k])
         _store(hist_m, k, t, om)
         _store(hist_s, k, t, os_)
         ref = refs[k]
@@ -216,9 +216,12 @@ def simulate(cfg: Config, controller: str, seed: int, run_id: str = "offline") -
     rng_m2s, rng_s2m = channel_rngs(seed)
     m2s = plan(cfg.channel.m2s, rng_m2s, n, dt, delay_trace(cfg.channel.m2s))
     s2m = plan(cfg.channel.s2m, rng_s2m, n, dt, delay_trace(cfg.channel.s2m))
-    log_m, log_s = np.zeros((n, LOG_WIDTH)), np.zeros((n, LOG_WIDTH))
-    refs = np.zeros((n, 8))  # x_d, dx_d of the master, then of the slave
-    hist_m, hist_s = np.zeros((n, HISTORY)), np.zeros((n, HISTORY))
+    # Column-major (one contiguous row per logged value): the metrics read whole columns.
+    # Not zeroed: the loop writes every column of tick k before anything reads it, and the
+    # result keeps only the ticks that ran.
+    log_m, log_s = np.empty((LOG_WIDTH, n)), np.empty((LOG_WIDTH, n))
+    refs = np.empty((n, 8))  # x_d, dx_d of the master, then of the slave
+    hist_m, hist_s = np.empty((n, HISTORY)), np.empty((n, HISTORY))
     rx_m, rx_s = np.zeros(RX_STATE), np.zeros(RX_STATE)
     vmax, emax = cfg.sim.max_joint_speed, cfg.sim.max_task_error
     steps, code, who = _run(master.k, master.st, slave.k, slave.st, m2s, s2m, n, dt, vmax, emax, MAX_AGE_S,
@@ -230,8 +233,8 @@ def simulate(cfg: Config, controller: str, seed: int, run_id: str = "offline") -
         t=np.arange(steps) * dt,
         xd=refs[:steps, 0:2].copy(),
         dxd=refs[:steps, 2:4].copy(),
-        master=split_columns(log_m[:steps], refs[:steps, 0:4]),
-        slave=split_columns(log_s[:steps], refs[:steps, 4:8]),
+        master=split_columns(log_m[:, :steps].T, refs[:steps, 0:4]),
+        slave=split_columns(log_s[:, :steps].T, refs[:steps, 4:8]),
         delays_m2s=_delays(m2s, steps, dt),
         delays_s2m=_delays(s2m, steps, dt),
         channel={"m2s": _link_stats(m2s, steps, rx_s), "s2m": _link_stats(s2m, steps, rx_m)},

@@ -25,13 +25,17 @@ from common.arm import (
     Arm,
     ArmParams,
     ArmTerms,
+    Trig,
     Vec2,
     elbow_position,
-    forward_dynamics,
+    forward_dynamics_trig,
     jacobian,
     solve,
     terms,
+    terms_trig,
     transpose_times,
+    trig,
+    turned,
 )
 from common.hydro import MorisonK, MorisonParams, added_mass, morison_torque
 from common.integrate import State, combine, stage
@@ -236,14 +240,20 @@ def acceleration(pk: PlantK, t: float, k: ArmTerms, dq: Vec2, u: Vec2) -> Vec2:
 @kernel
 def derivative(pk: PlantK, t: float, s: State, u: Vec2) -> State:
     """dy/dt of the state ``s`` (4,) under the held generalized force ``u`` (2,) [N m]."""
+    return derivative_trig(pk, t, s, trig((s[0], s[1])), u)
+
+
+@kernel
+def derivative_trig(pk: PlantK, t: float, s: State, sc: Trig, u: Vec2) -> State:
+    """``derivative`` with ``sc`` = trig(q) of the state given."""
     q, dq = (s[0], s[1]), (s[2], s[3])
     if pk.morison:  # the added mass changes M: not forward_dynamics' rigid-arm shortcut
-        a = acceleration(pk, t, terms(pk.dyn, q, dq), dq, u)
+        a = acceleration(pk, t, terms_trig(pk.dyn, q, dq, sc), dq, u)
     elif pk.wet:
         h = hydro_torque(pk, t, q, dq)
-        a = forward_dynamics(pk.dyn, q, dq, (u[0] + h[0], u[1] + h[1]))
+        a = forward_dynamics_trig(pk.dyn, sc, dq, (u[0] + h[0], u[1] + h[1]))
     else:
-        a = forward_dynamics(pk.dyn, q, dq, u)
+        a = forward_dynamics_trig(pk.dyn, sc, dq, u)
     return (s[2], s[3], a[0], a[1])
 
 
@@ -251,14 +261,26 @@ def derivative(pk: PlantK, t: float, s: State, u: Vec2) -> State:
 def plant_step(pk: PlantK, t: float, y: State, u: Vec2, dt: float) -> State:
     """Advance the state ``y`` = (q, dq) over [t, t + dt] [s] with ``u`` held, in
     ``pk.substeps`` RK4 steps."""
+    return plant_step_trig(pk, t, y, trig((y[0], y[1])), u, dt)
+
+
+@kernel
+def plant_step_trig(pk: PlantK, t: float, y: State, sc: Trig, u: Vec2, dt: float) -> State:
+    """``plant_step`` with ``sc`` = trig(q) of ``y`` given. The stages' trigonometry is the
+    start's turned by h dq (``common.arm.turned``): one pair of ``sincos`` per step, not four."""
     h = dt / pk.substeps
     h2 = 0.5 * h
     for i in range(pk.substeps):
+        if i > 0:
+            sc = trig((y[0], y[1]))
         tt = t + i * h
-        a = derivative(pk, tt, y, u)
-        b = derivative(pk, tt + h2, stage(y, a, h2), u)
-        c = derivative(pk, tt + h2, stage(y, b, h2), u)
-        d = derivative(pk, tt + h, stage(y, c, h), u)
+        a = derivative_trig(pk, tt, y, sc, u)
+        ya = stage(y, a, h2)
+        b = derivative_trig(pk, tt + h2, ya, turned(sc, (h2 * a[0], h2 * a[1]), (ya[0], ya[1])), u)
+        yb = stage(y, b, h2)
+        c = derivative_trig(pk, tt + h2, yb, turned(sc, (h2 * b[0], h2 * b[1]), (yb[0], yb[1])), u)
+        yc = stage(y, c, h)
+        d = derivative_trig(pk, tt + h, yc, turned(sc, (h * c[0], h * c[1]), (yc[0], yc[1])), u)
         y = combine(y, a, b, c, d, h)
     return y
 

@@ -21,7 +21,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from common.arm import ArmParams, Mat2, Vec2, forward_kinematics, task_acceleration, terms, transpose_times
+from common.arm import ArmParams, Mat2, Vec2, forward_kinematics, task_acceleration, terms_trig, transpose_times, trig
 from common.codec import KIND_MASTER, KIND_SLAVE, StateMsg
 from common.controller import (
     ControllerParams,
@@ -56,7 +56,7 @@ from common.plant import (
     disturbance,
     generalized_force,
     plant_params,
-    plant_step,
+    plant_step_trig,
 )
 from common.safety import (
     RECOVERED_EVENT,
@@ -131,7 +131,8 @@ class SideState(NamedTuple):
 # of the safe state [rad], saturation counters, then the watchdog's state.
 Y, T, U, Q_HOLD, DQ_LIMITED, TAU_CLIPPED, WATCHDOG = 0, 4, 5, 7, 9, 10, 11
 COUPLING = WATCHDOG + WATCHDOG_STATE  # the coupling's own state (common.coupling)
-SIDE_STATE = COUPLING + COUPLING_STATE
+TRIG = COUPLING + COUPLING_STATE  # trig(q) of the last control tick (4), and that q (2), for the advance
+SIDE_STATE = TRIG + 6
 
 
 class TickOut(NamedTuple):
@@ -193,14 +194,17 @@ def side_control(
     if not has_remote:
         r = no_remote()
     pk = k.plant
-    true = terms(pk.dyn, q, dq)  # what the sensors see, from the true plant
+    sc = trig(q)
+    s[TRIG], s[TRIG + 1], s[TRIG + 2], s[TRIG + 3] = sc
+    s[TRIG + 4], s[TRIG + 5] = q
+    true = terms_trig(pk.dyn, q, dq, sc)  # what the sensors see, from the true plant
     if k.master:
         c = master_coupling(k.coupling, s[COUPLING : COUPLING + COUPLING_STATE], t, has_remote, r, q, true.x, true.dx)
     else:
         c = slave_coupling(k.coupling, s[COUPLING : COUPLING + COUPLING_STATE], t, has_remote, r, q, true.x, true.dx)
     xd, dxd, f_known, f_meas, f_coupling = c.xd, c.dxd, c.f_known, c.f_meas, c.f_coupling
     z = (q[0], q[1], c.z[0], c.z[1])
-    out, nom = control_update(k.ctrl, st.ctrl, q, dq, xd, dxd, c.ddxd, f_known, z, c.q_ref)
+    out, nom = control_update(k.ctrl, st.ctrl, q, dq, xd, dxd, c.ddxd, f_known, z, c.q_ref, sc)
     tau_cmd = out.tau
     if safe and not k.master:
         tau_cmd = hold_torque(k.safety, q, dq, (s[Q_HOLD], s[Q_HOLD + 1]), nom.G)
@@ -242,7 +246,12 @@ def side_control(
 def side_advance(k: SideK, st: SideState) -> None:
     """Integrate the plant over one period with the last tick's inputs held."""
     s = st.s
-    y = plant_step(k.plant, s[T], (s[Y], s[Y + 1], s[Y + 2], s[Y + 3]), (s[U], s[U + 1]), k.dt)
+    y = (s[Y], s[Y + 1], s[Y + 2], s[Y + 3])
+    if s[TRIG + 4] == y[0] and s[TRIG + 5] == y[1]:  # the control tick's trig is this state's
+        sc = (s[TRIG], s[TRIG + 1], s[TRIG + 2], s[TRIG + 3])
+    else:  # a missed period: the plant moved on since
+        sc = trig((y[0], y[1]))
+    y = plant_step_trig(k.plant, s[T], y, sc, (s[U], s[U + 1]), k.dt)
     s[Y], s[Y + 1], s[Y + 2], s[Y + 3] = y
     s[T] += k.dt
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import gc
 import json
 import math
 import os
@@ -103,19 +104,19 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+GC_EVERY = 100  # runs between a worker's garbage collections
 _WORKER: dict[str, Any] = {}  # per worker process: set up once, and the configs of its cells
 
 
 def _cell_config(base: Config, axes: list[Axis], run: Run) -> Config:
     """``config_of`` for a run, built once per cell in a worker (seeds share it)."""
     if not _WORKER:
-        import gc
-
         from teleop.clock import keep_freed_memory
 
         keep_freed_memory()  # a run's ~12 MB of logs are not page-faulted in again by the next
         gc.freeze()  # numba's and scipy's start-up objects are never scanned again
         _WORKER["configs"] = {}
+        _WORKER["runs"] = 0
     key = (base, tuple(axes), run.params)
     configs = _WORKER["configs"]
     if key not in configs:
@@ -141,7 +142,16 @@ def run_one(base: Config, axes: list[Axis], run: Run) -> dict[str, Any]:
     except (ValueError, ArithmeticError) as err:  # a run that cannot even be set up is recorded too
         row |= {"diverged": True, "error": f"{type(err).__name__}: {err}"}
     row["wall_s"] = time.perf_counter() - t
+    _WORKER["runs"] += 1
+    if _WORKER["runs"] % GC_EVERY == 0 and not gc.isenabled():
+        gc.collect()
     return row
+
+
+def _pool_worker() -> None:
+    """A local pool's worker: no automatic garbage collection (a run frees its objects by
+    reference counting; ``run_one`` collects every GC_EVERY runs)."""
+    gc.disable()
 
 
 def _path(out: Path, run: Run) -> Path:
@@ -184,7 +194,7 @@ def execute(base: Config, axes: list[Axis], todo: list[Run], out: Path, args: ar
                 progress.step()
         return
     workers = args.workers or os.cpu_count() or 1
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_pool_worker) as pool:
         pending = {}
         queue = list(reversed(todo))
         while queue or pending:
