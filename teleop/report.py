@@ -1,4 +1,4 @@
-"""``teleop report DIR``: every run and sweep under DIR on one self-contained HTML page.
+"""``teleop report DIR``: every run (offline or live) and sweep under DIR on one self-contained HTML page.
 
 The page leads with the architectures side by side (each with the paper's
 controller, anfis-dob, beside the others): tracking, force tracking, drift,
@@ -78,6 +78,8 @@ def side_by_side(study: Study) -> str:
     track: dict[tuple[str, str], dict[str, Any]] = {}
     trans: dict[tuple[str, str], dict[str, Any]] = {}
     for run in study.runs:
+        if run.live:  # the headline compares the offline runs; live ones are in their own tables
+            continue
         for c, m in run.results.items():
             target = trans if run.chirp else track
             target.setdefault((run.architecture, c), m)
@@ -123,7 +125,7 @@ def _run_tables(runs: list[SimRun]) -> str:
                          _fmt(m.get("channel_energy_j")), _fmt(m.get("channel_energy_min_j")),
                          _fmt(m.get("operator_energy_j")), _fmt(m.get("environment_energy_j")),
                          _fmt(bool(m.get("diverged")))])  # fmt: skip
-        kind = "transparency (chirp)" if r.chirp else "run"
+        kind = ("live " if r.live else "") + ("transparency (chirp)" if r.chirp else "run")
         parts.append(f"<h3>{html.escape(r.label)}: {html.escape(r.architecture)}, {kind}</h3>" + _table(head, rows))
     return "\n".join(parts)
 
@@ -148,11 +150,11 @@ def _figures(study: Study) -> tuple[list[tuple[str, bytes]], str | None]:
     from teleop import reportfig
 
     figs: list[tuple[str, bytes | None]] = []
-    plain = [r for r in study.runs if not r.chirp]
+    plain = [r for r in study.runs if not r.chirp and not r.live]
     controllers = sorted({c for r in plain for c in r.results}, key=lambda c: (c != PAPER_CONTROLLER, c))
     for c in controllers[:2]:
         figs.append((f"Tracking and force tracking ({c})", reportfig.tracking(plain, c)))
-    figs.append(("Transparency", reportfig.transparency([r for r in study.runs if r.chirp])))
+    figs.append(("Transparency", reportfig.transparency([r for r in study.runs if r.chirp and not r.live])))
     for sw in study.sweeps:
         figs.append((f"Delay-robustness map ({sw.label})", reportfig.robustness_map(sw)))
     return [(t, png) for t, png in figs if png is not None], None

@@ -29,7 +29,7 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from common.config import Config
+from common.config import Config, to_dict
 from common.controller import CONTROLLERS
 from teleop import topics
 from teleop.stats import write_json
@@ -503,6 +503,7 @@ def _compose(cfg: Config, args: argparse.Namespace, out: Path, run_id: str, fail
         "failure": failure,
         "processes": processes,
         "metrics": metrics,
+        "config": to_dict(cfg),
     }
 
 

@@ -1,8 +1,10 @@
 """What a results folder holds, read back for ``teleop report``: runs of ``teleop sim`` and sweeps.
 
-A *run* is a folder with ``metrics.json`` (and usually ``trace.npz``); a run
-whose operator is the chirp is a transparency experiment. A *sweep* is a
-folder with ``summary.json`` and ``sweep.csv``. Folders are found at any depth.
+A *run* is a folder with ``metrics.json`` (``teleop sim``, usually with
+``trace.npz``) or ``run.json`` (``teleop run``: a *live* run, the same metrics
+from the processes' traces); a run whose operator is the chirp is a
+transparency experiment. A *sweep* is a folder with ``summary.json`` and
+``sweep.csv``. Folders are found at any depth.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ class SimRun:
     folder: Path
     config: dict[str, Any]
     results: dict[str, dict[str, Any]]
+    live: bool = False
 
     @property
     def architecture(self) -> str:
@@ -104,7 +107,18 @@ def collect(root: Path) -> Study:
             study.runs.append(SimRun(str(p.parent.relative_to(root)) or ".", p.parent, doc["config"], doc["results"]))
         except (OSError, ValueError, KeyError, TypeError) as err:
             study.problems.append(f"{p}: not a teleop sim metrics file ({err})")
-    study.runs.sort(key=lambda r: (rank(r.architecture), r.label))
+    for p in sorted(root.rglob("run.json")):
+        try:
+            doc = json.loads(p.read_text(encoding="utf-8"))
+            metrics = doc["metrics"]
+            if "error" in metrics or not metrics:
+                study.problems.append(f"{p}: a live run without metrics ({metrics.get('error', 'none')})")
+                continue
+            label = str(p.parent.relative_to(root)) or "."
+            study.runs.append(SimRun(label, p.parent, doc["config"], {doc["controller"]: metrics}, live=True))
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
+            study.problems.append(f"{p}: not a teleop run file ({err})")
+    study.runs.sort(key=lambda r: (rank(r.architecture), r.live, r.label))
     for p in sorted(root.rglob("summary.json")):
         csv_path = p.parent / "sweep.csv"
         spec_path = p.parent / "sweep_spec.json"

@@ -91,6 +91,23 @@ def test_tracking_metrics_match_the_offline_simulator(live_run) -> None:
         assert np.isfinite(live[key])
         assert 0.33 * off[key] < live[key] < 3.0 * off[key], (key, live[key], off[key])
     assert live["transport_extra_latency_us"]["m2s"]["count"] > 9000
+    # beyond the paper: the same drift and energy metrics as offline
+    assert 0.2 * off["position_drift_m"] < live["position_drift_m"] < 5.0 * off["position_drift_m"]
+    assert np.isfinite(live["channel_energy_j"]) and np.isfinite(live["operator_energy_j"])
+
+
+def test_teleop_report_shows_a_live_run_in_its_own_table(live_run, tmp_path: Path) -> None:
+    out, _ = live_run
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["config"]["sim"]["dt"] == 0.001 and doc["config"]["coupling"]["architecture"] == "paper"
+    page = tmp_path / "report.html"
+    r = subprocess.run([*TELEOP, "report", str(out), "--out", str(page)], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120)  # fmt: skip
+    assert r.returncode == 0 and "1 runs, 0 sweeps" in r.stdout, r.stderr
+    html = page.read_text()
+    assert ": paper, live run</h3>" in html
+    slave_imp = f"{doc['metrics']['slave_impedance_rmse_m'] * 1e3:.3f}"
+    assert f"<td>{slave_imp}</td>" in html
 
 
 def test_recording_holds_one_recording_with_all_three_processes(live_run) -> None:
