@@ -36,8 +36,15 @@ Defaults: sea water rho = 1025 kg/m^3; Cd = 1.2, a circular cylinder in
 sub-critical flow (Re = |w| D / nu ~ 1e3 to 2e5; Sarpkaya and Isaacson 1981,
 Faltinsen 1990); Ca = 1, potential flow about a circle (Newman 1977,
 section 4.13); D = 30 mm, which with the 1 m links makes each link's
-buoyancy 7.1 N against its 9.8 N point mass: an arm 72 % buoyed, as
-underwater manipulators are built to be nearly neutral.
+buoyancy 7.1 N against its 9.8 N point mass (72 % of the weight). Buoyancy
+acts mid-link while the masses sit at the link ends, so it cancels less of
+the gravity torque: ~36 % at the elbow and ~48 % at the shoulder, q2 = 0.
+
+Left out: the tangential flow along each link (skin friction), and the
+fluid's own acceleration. A changing current u(t) adds (1 + Ca) rho A du/dt
+per unit length (Froude-Krylov plus added mass): 0.29 N/m for a 0.2 m/s
+current swinging at 1 rad/s, beside 0.74 N/m of drag at 0.2 m/s, so not
+negligible with ``current_amplitude`` or a fast Gauss-Markov current.
 """
 
 from __future__ import annotations

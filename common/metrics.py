@@ -20,8 +20,9 @@ All are RMS over the run's ticks of a Euclidean norm (units in the key):
 Beyond the paper:
 
 - ``position_drift_m``: |mean of x_m(t - T) - x_s(t)| over the last quarter of
-  the run, T the median master-to-slave delay: the offset that stays once the
-  transport lag is taken out (what wave variables are known to leave).
+  the run, T the median master-to-slave delay (0 under ``paper``, where both
+  sides follow x_d(t)): the offset that stays once the transport lag is taken
+  out (what wave variables are known to leave).
 - ``operator_energy_j`` = integral of f_h . dx_m (work the operator did on the
   master) and ``environment_energy_j`` = -integral of f_e . dx_s (work the slave
   did on its environment) [J].
@@ -29,7 +30,8 @@ Beyond the paper:
   energy that entered the channel through its two ports, master port
   -f_c . dx_m (f_c the force the channel puts on the master) plus slave port
   f_e . dx_sd (the velocity command it gives the slave; position-force, wave
-  and tdpa) or -f_e . dx_s (the force it gives the slave: ``paper``). A
+  and tdpa) or -f_e . dx_s (the force it gives the slave: ``paper`` with the
+  paper's environment; 0 with a physical one, which the channel does not carry). A
   passive channel keeps it >= 0 at all times; pd-damping couples joints, so
   None there.
 - ``transparency`` (runs with the chirp operator): ``common.transparency``.
@@ -135,30 +137,40 @@ def compute(cfg: Config, r: SimResult) -> dict[str, Any]:
 
 
 def exchange(cfg: Config, r: SimResult) -> dict[str, Any]:
-    """Position drift and the energies at the ports (see the module docstring)."""
-    m, s, dt = r.master, r.slave, cfg.sim.dt
-    n = len(r.t)
+    """Position drift and the energies at the ports (see the module docstring). Works on
+    ticks with gaps (a live run that skipped some): lags and integrals go by ``r.t``."""
+    m, s, t = r.master, r.slave, r.t
+    n = len(t)
     if n < 2:
         return {"position_drift_m": None, "operator_energy_j": None, "environment_energy_j": None,
                 "channel_energy_j": None, "channel_energy_min_j": None}  # fmt: skip
-    lag = round(float(np.median(r.delays_m2s[:, 1])) / dt) if len(r.delays_m2s) else 0
-    lag = min(lag, n - 1)
-    tail = max(lag, n - max(1, n // 4))
-    drift = m["x"][tail - lag : n - lag] - s["x"][tail:]
+    arch, env = cfg.coupling.architecture, cfg.coupling.environment
+    # The slave follows the delayed master, except under the paper's coupling (both follow x_d(t)).
+    lag = float(np.median(r.delays_m2s[:, 1])) if len(r.delays_m2s) and arch != "paper" else 0.0
+    i0 = n - max(1, n // 4)
+    src = t[i0:] - lag
+    keep = src >= t[0]
+    j = np.searchsorted(t, src[keep] + 1e-9, side="right") - 1  # the master's tick at t - lag
+    drift = m["x"][j] - s["x"][i0:][keep]
+    w = np.diff(t, append=t[-1] + cfg.sim.dt)  # each tick's power held until the next tick
     dot = np.einsum  # row-wise dot products: np.einsum("ij,ij->i", a, b)
     f_c, f_e = m["f_coupling"], s["f_coupling"]
-    arch = cfg.coupling.architecture
     channel = None
     if arch != "pd-damping":
         p_m = -dot("ij,ij->i", f_c, m["dx"])
-        p_s = -dot("ij,ij->i", f_e, s["dx"]) if arch == "paper" else dot("ij,ij->i", f_e, s["dxd"])
-        channel = np.cumsum(p_m + p_s) * dt
+        if arch != "paper":
+            p_s = dot("ij,ij->i", f_e, s["dxd"])
+        elif env == "paper":  # the paper hands the slave f_e made of the delayed master velocity
+            p_s = -dot("ij,ij->i", f_e, s["dx"])
+        else:  # the paper's coupling with a physical environment: nothing reaches the slave by the channel
+            p_s = np.zeros(n)
+        channel = np.cumsum((p_m + p_s) * w)
     return {
         "position_drift_m": float(np.linalg.norm(drift.mean(axis=0))) if len(drift) else None,
-        "operator_energy_j": float(dot("ij,ij->", m["f_meas"], m["dx"]) * dt),
-        "environment_energy_j": float(-dot("ij,ij->", f_e, s["dx"]) * dt),
+        "operator_energy_j": float(dot("ij,ij->i", m["f_meas"], m["dx"]) @ w),
+        "environment_energy_j": float(-(dot("ij,ij->i", f_e, s["dx"]) @ w)),
         "channel_energy_j": None if channel is None else float(channel[-1]),
-        "channel_energy_min_j": None if channel is None else float(min(0.0, channel.min())),
+        "channel_energy_min_j": None if channel is None else float(np.min(np.append(channel, 0.0))),
     }
 
 

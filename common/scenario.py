@@ -85,6 +85,8 @@ class HumanForceParams:
                              f"got {self.chirp_f0!r}, {self.chirp_f1!r}")  # fmt: skip
         if not self.chirp_s > 0.0:
             raise ValueError(f"chirp_s: must be > 0 s, got {self.chirp_s!r}")
+        if self.model == "chirp" and not any(self.amplitude):
+            raise ValueError("amplitude: the chirp operator needs a non-zero amplitude (its force and direction)")
 
     @cached_property
     def k(self) -> Human:

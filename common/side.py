@@ -169,6 +169,7 @@ def side_params(
     s[Y : Y + 2], s[Y + 2 : Y + 4] = params.q0, params.dq0
     s[Q_HOLD : Q_HOLD + 2] = params.q0
     s[COUPLING : COUPLING + COUPLING_STATE] = coupling_state(forward_kinematics(params.arm.k, params.q0))
+    s[TRIG + 4] = s[TRIG + 5] = math.nan  # no control tick yet: an advance computes its own trig
     return k, SideState(s, cs)
 
 

@@ -12,9 +12,11 @@ direction ``n`` and estimating, over frequency,
   master over the master's velocity (none under pd-damping, where the
   coupling acts through joint torque),
 
-each projected on ``n``, by the H1 estimator over log-spaced frequency bins
-(sum of F V* over sum of |V|^2 of the FFT lines in a bin; both signals
-under the same Tukey window). Z_t includes the master's own target impedance
+each projected on ``n``, by a least-squares fit F = Z V over log-spaced
+frequency bins (sum of F V* over sum of |V|^2 of the FFT lines in a bin;
+both signals under the same Tukey window; a live run that skipped ticks is
+resampled onto the tick grid first). Noise on V would bias this low; offline
+the master's V is noise-free (its disturbance is off by default). Z_t includes the master's own target impedance
 H s + B + K/s (toward a held x_d), which the operator feels too: that is part
 of the measured non-transparency, not removed. The figures of merit are the
 RMS of 20 log10 |Z_t / Z_e| [dB] and of the phase difference [deg] over the
@@ -85,12 +87,15 @@ def transparency(t: np.ndarray, master: dict[str, np.ndarray], slave: dict[str, 
     environment's on the slave; ``dx``), each (n, 2); ``direction`` (2,): the chirp's.
     """
     n = direction / np.linalg.norm(direction)
-    dt = float(t[1] - t[0])
+    dt = float(np.median(np.diff(t)))
+    fh, fc, fe = master["f_meas"] @ n, master["f_coupling"] @ n, slave["f_coupling"] @ n
     vm, vs = master["dx"] @ n, slave["dx"] @ n
-    freq, z_t = impedance(master["f_meas"] @ n, vm, dt, f0, f1)
-    _, z_e = impedance(-(slave["f_coupling"] @ n), vs, dt, f0, f1)
-    f_c = master["f_coupling"] @ n
-    z_r = impedance(-f_c, vm, dt, f0, f1)[1] if np.any(f_c) else np.full(len(freq), np.nan + 0j)
+    if not np.allclose(np.diff(t), dt, rtol=0.0, atol=1e-9):  # a live run that skipped ticks: resample
+        grid = np.arange(t[0], t[-1] + 0.5 * dt, dt)
+        fh, fc, fe, vm, vs = (np.interp(grid, t, v) for v in (fh, fc, fe, vm, vs))
+    freq, z_t = impedance(fh, vm, dt, f0, f1)
+    _, z_e = impedance(-fe, vs, dt, f0, f1)
+    z_r = impedance(-fc, vm, dt, f0, f1)[1] if np.any(fc) else np.full(len(freq), np.nan + 0j)
     band = (freq >= 3.0 * f0) & (freq <= 0.85 * f1)
     ok = band & np.isfinite(z_t) & np.isfinite(z_e) & (np.abs(z_e) > 0.0)
     db = 20.0 * np.log10(np.abs(z_t[ok]) / np.abs(z_e[ok]))

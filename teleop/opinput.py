@@ -11,11 +11,12 @@ hand model drives, ``coupling.human.model = "device"``). Sources:
   ``EVIOCGABS`` ioctl, or +-32767 where the file is no device) or a mouse
   (``REL_X``, ``REL_Y``, integrated, ``MOUSE_COUNTS`` counts for full scale).
   A device that disappears (unplugged) reads None and is reopened once a
-  second.
+  second; after ``SYN_DROPPED`` (the kernel's buffer overran) the partial
+  frame is skipped and the stick's position read back from the kernel.
 - ``script:FILE``: a CSV of ``t,u_x,u_y`` rows (run time [s], sorted),
   interpolated linearly; None before the first row and after the last.
 - ``auto``: the first joystick, else the first mouse, under
-  ``/dev/input/by-id``; none found: no live input (said once).
+  ``/dev/input/by-id``; none found, or none readable: no live input (said once).
 - ``none``: no live input.
 """
 
@@ -28,12 +29,13 @@ import fcntl
 import math
 import os
 import struct
+import sys
 from pathlib import Path
 
 EVENT = struct.Struct("qqHHi")  # struct input_event on 64-bit Linux: timeval, type, code, value
 ABSINFO = struct.Struct("6i")  # value, minimum, maximum, fuzz, flat, resolution
 EV_SYN, EV_REL, EV_ABS = 0, 2, 3
-SYN_REPORT = 0
+SYN_REPORT, SYN_DROPPED = 0, 3
 ABS_X, ABS_Y = 0, 1
 REL_X, REL_Y = 0, 1
 MOUSE_COUNTS = 400.0  # mouse counts for a full-scale deflection
@@ -58,18 +60,29 @@ class EvdevInput:
         self.pending = [0.0, 0.0]  # the state so far, applied at each SYN_REPORT
         self.u: Reading | None = None
         self.lost_at: float | None = None
+        self.dropping = False  # after SYN_DROPPED: skip to the next SYN_REPORT, then resync
         self._open()
 
     def _open(self) -> None:
         self.fd = os.open(self.path, os.O_RDONLY | os.O_NONBLOCK)
         self.buf = b""
+        self._sync_axes()
+
+    def _sync_axes(self) -> None:
+        """Ranges and current positions of the stick from the kernel (EVIOCGABS): a stick held
+        still sends nothing, so its position is read, not waited for."""
+        got = 0
         for axis in (ABS_X, ABS_Y):
             try:
                 info = ABSINFO.unpack(fcntl.ioctl(self.fd, _eviocgabs(axis), bytes(ABSINFO.size)))
-                if info[2] > info[1]:
-                    self.ranges[axis] = (info[1], info[2])
             except OSError:  # not an input device (a FIFO in tests, or a mouse without ABS): keep the default
-                pass
+                continue
+            if info[2] > info[1]:
+                self.ranges[axis] = (info[1], info[2])
+                self.pending[axis] = self._axis(axis, info[0])
+                got += 1
+        if got == 2:
+            self.u = (self.pending[0], self.pending[1])
 
     def _axis(self, axis: int, value: int) -> float:
         lo, hi = self.ranges[axis]
@@ -78,7 +91,15 @@ class EvdevInput:
         return max(-1.0, min(1.0, v)) * (-1.0 if axis == ABS_Y else 1.0)  # evdev's y grows downward
 
     def _event(self, kind: int, code: int, value: int) -> None:
-        if kind == EV_ABS and code in (ABS_X, ABS_Y):
+        if kind == EV_SYN and code == SYN_DROPPED:  # the kernel's buffer overran: this frame is partial
+            self.dropping = True
+            if self.u is not None:
+                self.pending = list(self.u)  # forget the partial frame's values
+        elif self.dropping:
+            if kind == EV_SYN and code == SYN_REPORT:
+                self.dropping = False
+                self._sync_axes()
+        elif kind == EV_ABS and code in (ABS_X, ABS_Y):
             self.pending[code] = self._axis(code, value)
         elif kind == EV_REL and code in (REL_X, REL_Y):  # a mouse: integrate its motion, held at full scale
             step = value / MOUSE_COUNTS * (-1.0 if code == REL_Y else 1.0)
@@ -179,7 +200,13 @@ def open_input(spec: str) -> EvdevInput | ScriptInput | None:
         return None
     if spec == "auto":
         dev = find_device()
-        return None if dev is None else EvdevInput(dev)
+        if dev is None:
+            return None
+        try:
+            return EvdevInput(dev)
+        except OSError as err:  # typically no read permission: the user is not in the 'input' group
+            print(f"operator input: cannot open {dev}: {err.strerror or err}; the hand model drives", file=sys.stderr)
+            return None
     if kind in ("evdev", "script") and arg:
         path = Path(arg)
         try:

@@ -50,7 +50,8 @@ def _grid(n: int, rows_per: int = 1) -> tuple[int, int]:
 def tracking(runs: list[SimRun], controller: str) -> bytes | None:
     """x of master and slave, and the force each feels from the other, over time: one column per run."""
     traced = [(r, r.trace()) for r in runs if controller in r.results]
-    traced = [(r, t) for r, t in traced if t is not None and f"{controller}/t" in t]
+    keys = ("t", "xd", "master/x", "slave/x", "master/f_coupling", "slave/f_coupling")
+    traced = [(r, t) for r, t in traced if t is not None and all(f"{controller}/{k}" in t for k in keys)]
     if not traced:
         return None
     plt = _plt()
@@ -83,6 +84,7 @@ def transparency(runs: list[SimRun]) -> bytes | None:
     fig, axes = plt.subplots(2, len(chirps), figsize=(4.2 * len(chirps), 6), squeeze=False, sharex=True)
     for j, r in enumerate(chirps):
         mag, ph = axes[0, j], axes[1, j]
+        drawn = False  # Z_e and the scored band: once per panel, from the first run that has them
         for k, (name, m) in enumerate(r.results.items()):
             tr = m.get("transparency")
             if not tr:
@@ -97,7 +99,8 @@ def transparency(runs: list[SimRun]) -> bytes | None:
             ph.semilogx(f, arr(tr["z_t"], "phase_deg"), "-", color=color)
             if np.isfinite(arr(tr["z_r"], "mag")).any():
                 mag.loglog(f, arr(tr["z_r"], "mag"), ":", color=color, label=f"Z_r {name}")
-            if k == 0:
+            if not drawn:
+                drawn = True
                 mag.loglog(f, arr(tr["z_e"], "mag"), "r--", lw=2, label="Z_e")
                 ph.semilogx(f, arr(tr["z_e"], "phase_deg"), "r--", lw=2)
                 lo, hi = tr["band_hz"]

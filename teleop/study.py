@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,11 +39,15 @@ class SimRun:
         return self.config["coupling"]["human"]["model"] == "chirp"
 
     def trace(self) -> dict[str, np.ndarray] | None:
+        """The run's ``trace.npz``, or None when there is none or it cannot be read."""
         p = self.folder / "trace.npz"
         if not p.exists():
             return None
-        with np.load(p) as z:
-            return {k: z[k] for k in z.files}
+        try:
+            with np.load(p) as z:
+                return {k: z[k] for k in z.files}
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+            return None
 
 
 @dataclass
@@ -86,6 +91,15 @@ def _value(text: str) -> Any:
     return int(v) if text.lstrip("-").isdigit() else v
 
 
+def _checked(run: SimRun) -> SimRun:
+    """``run``, once its config and results have the shape the report reads (else KeyError/TypeError)."""
+    if not isinstance(run.architecture, str) or not isinstance(run.chirp, bool):
+        raise TypeError("coupling.architecture / coupling.human.model missing")
+    if not isinstance(run.results, dict) or not all(isinstance(m, dict) for m in run.results.values()):
+        raise TypeError("results is not a mapping of controller to metrics")
+    return run
+
+
 def rank(architecture: str) -> int:
     from common.coupling import ARCHITECTURES
 
@@ -104,9 +118,10 @@ def collect(root: Path) -> Study:
     for p in sorted(root.rglob("metrics.json")):
         try:
             doc = json.loads(p.read_text(encoding="utf-8"))
-            study.runs.append(SimRun(str(p.parent.relative_to(root)) or ".", p.parent, doc["config"], doc["results"]))
-        except (OSError, ValueError, KeyError, TypeError) as err:
-            study.problems.append(f"{p}: not a teleop sim metrics file ({err})")
+            study.runs.append(_checked(SimRun(str(p.parent.relative_to(root)) or ".", p.parent, doc["config"],
+                                              doc["results"])))  # fmt: skip
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
+            study.problems.append(f"{p}: not a teleop sim metrics file ({type(err).__name__}: {err})")
     for p in sorted(root.rglob("run.json")):
         try:
             doc = json.loads(p.read_text(encoding="utf-8"))
@@ -115,9 +130,9 @@ def collect(root: Path) -> Study:
                 study.problems.append(f"{p}: a live run without metrics ({metrics.get('error', 'none')})")
                 continue
             label = str(p.parent.relative_to(root)) or "."
-            study.runs.append(SimRun(label, p.parent, doc["config"], {doc["controller"]: metrics}, live=True))
+            study.runs.append(_checked(SimRun(label, p.parent, doc["config"], {doc["controller"]: metrics}, live=True)))
         except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
-            study.problems.append(f"{p}: not a teleop run file ({err})")
+            study.problems.append(f"{p}: not a teleop run file ({type(err).__name__}: {err})")
     study.runs.sort(key=lambda r: (rank(r.architecture), r.live, r.label))
     for p in sorted(root.rglob("summary.json")):
         csv_path = p.parent / "sweep.csv"
@@ -128,8 +143,10 @@ def collect(root: Path) -> Study:
             spec = json.loads(spec_path.read_text(encoding="utf-8"))
             axes = [(name, values) for name, _keys, values in spec["axes"]]
             label = str(p.parent.relative_to(root)) or "."
-            study.sweeps.append(Sweep(label, p.parent, axes, spec["config"], read_rows(csv_path)))
-        except (OSError, ValueError, KeyError, TypeError) as err:
+            sweep = Sweep(label, p.parent, axes, spec["config"], read_rows(csv_path))
+            sweep.architecture_of({})  # the base config names an architecture
+            study.sweeps.append(sweep)
+        except (OSError, ValueError, KeyError, TypeError, AttributeError, csv.Error) as err:
             study.problems.append(f"{p.parent}: not a teleop sweep folder ({err})")
     return study
 
@@ -143,8 +160,11 @@ def robustness(sweep: Sweep, metric: str = "master_slave_rmse_m") -> dict[tuple[
         return out
     groups: dict[tuple[str, str], dict[float, list[dict[str, Any]]]] = {}
     for r in sweep.rows:
-        key = (sweep.architecture_of(r), str(r["controller"]))
-        groups.setdefault(key, {}).setdefault(float(r[x_name]), []).append(r)
+        try:
+            key, x = (sweep.architecture_of(r), str(r["controller"])), float(r[x_name])
+        except (KeyError, TypeError, ValueError):  # a malformed row: left out of the map
+            continue
+        groups.setdefault(key, {}).setdefault(x, []).append(r)
     for key, by_x in groups.items():
         cells = []
         for x in sorted(by_x):

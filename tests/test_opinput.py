@@ -166,3 +166,30 @@ def test_offline_the_device_model_is_the_hand() -> None:
     a = simulate(from_dict({"sim": {"duration": 1.0}, "coupling": {"human": hand}}), "pid", seed=1)
     b = simulate(from_dict({"sim": {"duration": 1.0}, "coupling": {"human": {**hand, "model": "device"}}}), "pid", 1)
     assert np.array_equal(a.master["x"], b.master["x"]) and np.array_equal(a.master["f_meas"], b.master["f_meas"])
+
+
+def test_a_dropped_frame_is_skipped_to_the_next_report(fifo) -> None:
+    dev, w = fifo
+    os.write(w, _ev(EV_ABS, 0, 32767) + _syn())
+    assert dev.poll(0.0) == pytest.approx((1.0, 0.0))
+    os.write(w, _ev(EV_ABS, 0, -32767) + _ev(EV_SYN, opinput.SYN_DROPPED, 0) + _ev(EV_ABS, 1, 32767) + _syn())
+    assert dev.poll(0.0) == pytest.approx((1.0, 0.0))  # the partial frame never applies
+    os.write(w, _ev(EV_ABS, 1, 32767) + _syn())
+    assert dev.poll(0.0) == pytest.approx((1.0, -1.0))
+
+
+def test_auto_with_an_unreadable_device_falls_back_to_the_model(monkeypatch, capsys) -> None:
+    monkeypatch.setattr(opinput, "find_device", lambda root=None: Path("/nonexistent/usb-pad-event-joystick"))
+    assert open_input("auto") is None
+    assert "cannot open /nonexistent/usb-pad-event-joystick" in capsys.readouterr().err
+
+
+def test_a_hold_before_any_control_tick_computes_its_own_trig() -> None:
+    from common.lockstep import make_side
+    from common.plant import plant_step
+
+    cfg = from_dict({"master": {"q0": [0.0, 0.0], "dq0": [0.5, -0.3]}})
+    side = make_side(cfg, "master", "pid", 0)
+    y0 = side.y
+    side.hold()  # a late first tick: the plant moves under zero torque
+    assert side.y == plant_step(side.k.plant, 0.0, y0, (0.0, 0.0), cfg.sim.dt)

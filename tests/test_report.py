@@ -86,12 +86,19 @@ def test_the_report_renders_in_chromium_with_every_figure_and_architecture(study
 
 
 def test_report_of_nothing_or_of_broken_files_says_so(tmp_path: Path) -> None:
-    (tmp_path / "bad").mkdir()
-    (tmp_path / "bad" / "metrics.json").write_text("{not json")
+    for name, text in (("bad", "{not json"), ("shape", '{"config": {"sim": {}}, "results": {}}'),
+                       ("results", '{"config": {"coupling": {"architecture": "wave", "human": {"model": "chirp"}}},'
+                                   ' "results": [1, 2]}')):  # fmt: skip
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.json").write_text(text)
+    (tmp_path / "live").mkdir()
+    (tmp_path / "live" / "run.json").write_text('{"metrics": {"error": "cannot compute metrics: no traces"}}')
     r = _teleop("report", str(tmp_path))
-    assert r.returncode == 0 and "0 runs, 0 sweeps" in r.stdout and "skipped" in r.stderr
+    assert r.returncode == 0 and "0 runs, 0 sweeps" in r.stdout and "skipped" in r.stderr, r.stderr
     page = (tmp_path / "report.html").read_text()
-    assert "No runs or sweeps found." in page and "Skipped" in page and "bad/metrics.json" in page
+    assert "No runs or sweeps found." in page and "Skipped" in page
+    for name in ("bad/metrics.json", "shape/metrics.json", "results/metrics.json", "live/run.json"):
+        assert name in page
     r = _teleop("report", str(tmp_path / "missing"))
     assert r.returncode == 2 and "is not a folder" in r.stderr
 
@@ -105,3 +112,18 @@ def test_robustness_counts_divergence_and_the_stable_range() -> None:
     assert [(c["x"], c["runs"], c["diverged"]) for c in cells] == [(0.0, 2, 0.0), (0.2, 2, 0.5), (0.4, 1, 1.0)]
     assert cells[0]["median"] == pytest.approx(0.015) and cells[1]["median"] == pytest.approx(0.03)
     assert stable_up_to(cells) == 0.0 and stable_up_to(cells[1:]) is None
+
+
+def test_a_damaged_trace_or_sweep_row_is_left_out_not_fatal(study: Path, tmp_path: Path) -> None:
+    copy = tmp_path / "copy"
+    shutil.copytree(study, copy)
+    (copy / "runs" / "wave" / "trace.npz").write_bytes(b"PK\x03\x04 truncated")
+    rows = (copy / "sweep" / "sweep.csv").read_text().splitlines()
+    head = rows[0].split(",")
+    bad = rows[1].split(",")
+    bad[head.index("delay_mean")] = "fast"
+    (copy / "sweep" / "sweep.csv").write_text("\n".join([rows[0], ",".join(bad), *rows[2:]]) + "\n")
+    r = _teleop("report", str(copy))
+    assert r.returncode == 0, r.stderr[-2000:]
+    s = collect(copy)
+    assert sum(c["runs"] for cells in robustness(s.sweeps[0]).values() for c in cells) == len(rows) - 2

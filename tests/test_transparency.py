@@ -83,9 +83,9 @@ def test_a_passive_channel_keeps_its_energy_and_position_force_does_not() -> Non
     assert all(m["operator_energy_j"] > 0.0 and m["environment_energy_j"] > 0.0 for m in out.values())
 
 
-def _fake(offset: float, delay: float = 0.1) -> SimpleNamespace:
+def _fake(offset: float, delay: float = 0.1, rate: float = 1.0) -> SimpleNamespace:
     t = np.arange(0.0, 8.0, DT)
-    xm = np.column_stack([np.sin(t), np.cos(0.5 * t)])
+    xm = np.column_stack([np.sin(rate * t), np.cos(0.5 * rate * t)])
     lag = round(delay / DT)
     xs = np.vstack([np.repeat(xm[:1], lag, 0), xm[:-lag]]) + np.array([offset, 0.0])
     zero = np.zeros_like(xm)
@@ -108,3 +108,36 @@ def test_drift_is_the_offset_left_once_the_delay_is_taken_out() -> None:
 def test_bad_chirp_config_names_the_key(human: dict, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         from_dict({"coupling": {"human": human}})
+
+
+def test_drift_has_no_lag_under_the_paper_s_coupling_and_survives_gaps() -> None:
+    fake = _fake(0.0, delay=0.0)  # the slave at the master's own position: both follow x_d(t)
+    fake.slave["x"] = fake.master["x"] + np.array([0.002, 0.0])
+    fake.delays_m2s[:, 1] = 0.1  # the channel's delay plays no part under paper
+    assert exchange(from_dict({}), fake)["position_drift_m"] == pytest.approx(0.002, abs=1e-12)
+    lagged = _fake(0.003, rate=0.1)  # slow: a tick mapped to the one before a gap is off by little
+    keep = np.ones(len(lagged.t), bool)
+    keep[6500:6540] = keep[7000:7003] = False  # a live run that skipped ticks, inside the scored tail
+    for side in (lagged.master, lagged.slave):
+        for k in side:
+            side[k] = side[k][keep]
+    lagged.t = lagged.t[keep]
+    cfg = from_dict({"coupling": {"architecture": "position-force"}})
+    # The ticks whose t - T falls in a gap take the master's tick before it (what the slave had);
+    # that costs < 1e-4 here. A lag counted in samples would be 40 ms off after the first gap: ~3e-3.
+    assert exchange(cfg, lagged)["position_drift_m"] == pytest.approx(0.003, abs=1e-4)
+
+
+def test_the_paper_s_coupling_with_a_physical_environment_sends_the_slave_nothing() -> None:
+    cfg = from_dict({"sim": {"duration": 3.0}, "coupling": {"environment": "viscous"}})
+    r = simulate(cfg, "pid", seed=1)
+    m = exchange(cfg, r)
+    dt = cfg.sim.dt
+    only_master = float(np.cumsum(-np.einsum("ij,ij->i", r.master["f_coupling"], r.master["dx"]))[-1] * dt)
+    assert m["channel_energy_j"] == pytest.approx(only_master, rel=1e-9)
+    assert m["environment_energy_j"] > 0.0  # the fluid took energy: not counted as the channel's
+
+
+def test_the_chirp_needs_an_amplitude() -> None:
+    with pytest.raises(ConfigError, match=r"coupling\.human\.amplitude: the chirp operator needs a non-zero"):
+        from_dict({"coupling": {"human": {"model": "chirp", "amplitude": [0.0, 0.0]}}})
