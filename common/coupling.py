@@ -236,6 +236,61 @@ def no_remote() -> Remote:
 
 
 @kernel
+def _tdpa_master(c: CouplingK, w: np.ndarray, r: Remote, dx: Vec2) -> tuple[Vec2, float]:
+    """The reflected force k_f f_s through the master port's passivity controller, and its
+    damper beta [N s/m]: F - beta dx_m, beta dissipating what the port would put out beyond
+    what the slave port put in (as received)."""
+    f_s = r.f_est if c.estimated else r.f_meas
+    f_c = (c.k_f * f_s[0], c.k_f * f_s[1])
+    p = -(f_c[0] * dx[0] + f_c[1] * dx[1])
+    pc = damping_gain(excess(w, ENERGY, p, c.dt, r.energy[0]), dx[0] * dx[0] + dx[1] * dx[1], c.dt)
+    f_c = (f_c[0] - pc * dx[0], f_c[1] - pc * dx[1])
+    account(w, ENERGY, -(f_c[0] * dx[0] + f_c[1] * dx[1]), c.dt)
+    return f_c, pc
+
+
+@kernel
+def _wave_master(c: CouplingK, has: bool, r: Remote, dx: Vec2) -> tuple[Vec2, Vec2]:
+    """The force the wave line puts on the master, -F_m = -(b dx_m - sqrt(2b) v), and the wave
+    u = sqrt(2b) dx_m - v it sends (v: the slave's returning wave, 0 before any)."""
+    v = r.wave if has else (0.0, 0.0)
+    f_m = (c.b * dx[0] - c.sqrt2b * v[0], c.b * dx[1] - c.sqrt2b * v[1])
+    return (-f_m[0], -f_m[1]), (c.sqrt2b * dx[0] - v[0], c.sqrt2b * dx[1] - v[1])
+
+
+@kernel
+def _tdpa_slave(c: CouplingK, w: np.ndarray, has: bool, r: Remote, f_e: Vec2) -> tuple[Vec2, Vec2, float]:
+    """The slave port: the velocity command dx_c (the delayed master's, with drift compensation,
+    through the port's conductance gamma), the reference x_sd it integrates (advanced in ``w``),
+    and gamma [m/(N s)]."""
+    xd = (w[REF_X], w[REF_X + 1])
+    v = (0.0, 0.0)
+    if has:
+        v = (r.dx[0] + c.tdpa_drift * (r.x[0] - xd[0]), r.dx[1] + c.tdpa_drift * (r.x[1] - xd[1]))
+    p = f_e[0] * v[0] + f_e[1] * v[1]
+    pc = damping_gain(excess(w, ENERGY, p, c.dt, r.energy[0]), f_e[0] * f_e[0] + f_e[1] * f_e[1], c.dt)
+    dxd = (v[0] + pc * f_e[0], v[1] + pc * f_e[1])
+    account(w, ENERGY, f_e[0] * dxd[0] + f_e[1] * dxd[1], c.dt)
+    w[REF_X], w[REF_X + 1] = xd[0] + c.dt * dxd[0], xd[1] + c.dt * dxd[1]
+    return xd, dxd, pc
+
+
+@kernel
+def _wave_slave(c: CouplingK, w: np.ndarray, has: bool, r: Remote, f_e: Vec2) -> tuple[Vec2, Vec2, Vec2]:
+    """The slave's end of the wave line: from the delayed wave u, the velocity dx_w, the returning
+    wave v, and the reference x_sd = integral of dx_w + drift (x_m - x_sd) (advanced in ``w``)."""
+    u = r.wave if has else (0.0, 0.0)
+    f_s = (-f_e[0], -f_e[1])  # the force the slave exerts on its environment
+    dxw = ((c.sqrt2b * u[0] - f_s[0]) / c.b, (c.sqrt2b * u[1] - f_s[1]) / c.b)
+    wave = ((c.b * dxw[0] - f_s[0]) / c.sqrt2b, (c.b * dxw[1] - f_s[1]) / c.sqrt2b)
+    xd = (w[REF_X], w[REF_X + 1])
+    corr = (c.drift * (r.x[0] - xd[0]), c.drift * (r.x[1] - xd[1])) if has else (0.0, 0.0)
+    dxd = (dxw[0] + corr[0], dxw[1] + corr[1])
+    w[REF_X], w[REF_X + 1] = xd[0] + c.dt * dxd[0], xd[1] + c.dt * dxd[1]
+    return xd, dxd, wave
+
+
+@kernel
 def master_coupling(c: CouplingK, w: np.ndarray, t: float, has: bool, r: Remote, q: Vec2, x: Vec2, dx: Vec2) -> Coupled:
     """The master's reference and forces at ``t`` [s]; ``q``, ``x``, ``dx``: its own
     joint position [rad], task position [m] and velocity [m/s]; ``w``: its coupling state."""
@@ -256,17 +311,9 @@ def master_coupling(c: CouplingK, w: np.ndarray, t: float, has: bool, r: Remote,
         f_s = r.f_est if c.estimated else r.f_meas
         f_c = (c.k_f * f_s[0], c.k_f * f_s[1])
     elif c.arch == TDPA:
-        f_s = r.f_est if c.estimated else r.f_meas
-        f_c = (c.k_f * f_s[0], c.k_f * f_s[1])
-        p = -(f_c[0] * dx[0] + f_c[1] * dx[1])
-        pc = damping_gain(excess(w, ENERGY, p, c.dt, r.energy[0]), dx[0] * dx[0] + dx[1] * dx[1], c.dt)
-        f_c = (f_c[0] - pc * dx[0], f_c[1] - pc * dx[1])
-        account(w, ENERGY, -(f_c[0] * dx[0] + f_c[1] * dx[1]), c.dt)
+        f_c, pc = _tdpa_master(c, w, r, dx)
     else:
-        v = r.wave if has else (0.0, 0.0)
-        f_m = (c.b * dx[0] - c.sqrt2b * v[0], c.b * dx[1] - c.sqrt2b * v[1])
-        f_c = (-f_m[0], -f_m[1])
-        wave = (c.sqrt2b * dx[0] - v[0], c.sqrt2b * dx[1] - v[1])
+        f_c, wave = _wave_master(c, has, r, dx)
     f_ext = (f_h[0] + f_c[0], f_h[1] + f_c[1])
     return Coupled(xd, dxd, ddxd, f_ext, f_ext, f_h, f_c, z, wave, q_ref, (w[ENERGY + E_IN], w[ENERGY + E_OUT]), pc)
 
@@ -291,26 +338,11 @@ def slave_coupling(c: CouplingK, w: np.ndarray, t: float, has: bool, r: Remote, 
         else:  # nothing from the master yet: hold where the master starts
             xd, dxd, ddxd = desired(c.path, 0.0)[0], (0.0, 0.0), (0.0, 0.0)
     elif c.arch == TDPA:
-        xd = (w[REF_X], w[REF_X + 1])
-        v = (0.0, 0.0)
-        if has:
-            v = (r.dx[0] + c.tdpa_drift * (r.x[0] - xd[0]), r.dx[1] + c.tdpa_drift * (r.x[1] - xd[1]))
-        p = f_e[0] * v[0] + f_e[1] * v[1]
-        pc = damping_gain(excess(w, ENERGY, p, c.dt, r.energy[0]), f_e[0] * f_e[0] + f_e[1] * f_e[1], c.dt)
-        dxd = (v[0] + pc * f_e[0], v[1] + pc * f_e[1])
-        account(w, ENERGY, f_e[0] * dxd[0] + f_e[1] * dxd[1], c.dt)
+        xd, dxd, pc = _tdpa_slave(c, w, has, r, f_e)
         ddxd = (0.0, 0.0)  # the command steps as packets arrive: no acceleration feed-forward
-        w[REF_X], w[REF_X + 1] = xd[0] + c.dt * dxd[0], xd[1] + c.dt * dxd[1]
     else:
-        u = r.wave if has else (0.0, 0.0)
-        f_s = (-f_e[0], -f_e[1])  # the force the slave exerts on its environment
-        dxw = ((c.sqrt2b * u[0] - f_s[0]) / c.b, (c.sqrt2b * u[1] - f_s[1]) / c.b)
-        wave = ((c.b * dxw[0] - f_s[0]) / c.sqrt2b, (c.b * dxw[1] - f_s[1]) / c.sqrt2b)
-        xd = (w[REF_X], w[REF_X + 1])
-        corr = (c.drift * (r.x[0] - xd[0]), c.drift * (r.x[1] - xd[1])) if has else (0.0, 0.0)
-        dxd = (dxw[0] + corr[0], dxw[1] + corr[1])
+        xd, dxd, wave = _wave_slave(c, w, has, r, f_e)
         ddxd = (0.0, 0.0)  # the received wave steps as packets arrive: no acceleration feed-forward
-        w[REF_X], w[REF_X + 1] = xd[0] + c.dt * dxd[0], xd[1] + c.dt * dxd[1]
     energy = (w[ENERGY + E_IN], w[ENERGY + E_OUT])
     sensorless = c.estimated and (c.arch == POSITION_FORCE or c.arch == TDPA)
     known = (0.0, 0.0) if sensorless else f_e
