@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from functools import cached_property
 from typing import NamedTuple
 
+from common.checks import positive
 from common.jit import kernel
 
 Vec2 = tuple[float, float]
@@ -40,9 +41,7 @@ class ArmParams:
     g: float = 9.8
 
     def __post_init__(self) -> None:
-        for name in ("m1", "m2", "l1", "l2"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
+        positive(self, "m1", "m2", "l1", "l2")
         if not self.g >= 0.0:
             raise ValueError(f"g: must be >= 0, got {self.g!r}")
 

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from common.channel import LinkParams, load_delay_trace
+from common.checks import positive
 from common.controller import ControllerParams, PidParams
 from common.coupling import CouplingParams
 from common.dob import DobParams
@@ -50,9 +51,7 @@ class SimParams:
             raise ValueError(f"duration: must be > 0 s, got {self.duration!r}")
         if self.plant_substeps < 1:
             raise ValueError(f"plant_substeps: must be >= 1, got {self.plant_substeps!r}")
-        for name in ("max_joint_speed", "max_task_error"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
+        positive(self, "max_joint_speed", "max_task_error")
 
 
 @dataclass(frozen=True)

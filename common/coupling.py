@@ -71,6 +71,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from common.arm import Vec2
+from common.checks import non_negative
 from common.codec import StateMsg
 from common.environment import wall_force
 from common.jit import kernel
@@ -119,14 +120,11 @@ class CouplingParams:
             raise ValueError(f"architecture: must be one of {', '.join(ARCHITECTURES)}, got {self.architecture!r}")
         if self.environment not in ENVIRONMENTS:
             raise ValueError(f"environment: must be one of {', '.join(ENVIRONMENTS)}, got {self.environment!r}")
-        for name in ("k_fs", "k_fe", "k_f", "wave_drift", "pd_stiffness", "pd_damping", "pd_delay_bound", "tdpa_drift"):
-            if not getattr(self, name) >= 0.0:
-                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+        non_negative(self, "k_fs", "k_fe", "k_f", "wave_drift", "pd_stiffness", "pd_damping", "pd_delay_bound",
+                     "tdpa_drift")  # fmt: skip
         if not math.hypot(*self.wall_normal) > 0.0:
             raise ValueError(f"wall_normal: must be a nonzero vector, got {list(self.wall_normal)!r}")
-        for name in ("wall_stiffness", "wall_damping"):
-            if not getattr(self, name) >= 0.0:
-                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+        non_negative(self, "wall_stiffness", "wall_damping")
         if self.force_source not in ("measured", "estimated"):
             raise ValueError(f"force_source: must be 'measured' or 'estimated', got {self.force_source!r}")
         if not self.wave_impedance > 0.0:

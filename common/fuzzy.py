@@ -27,6 +27,7 @@ import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
 from common.arm import Vec2
+from common.checks import non_negative, positive
 from common.impedance import ImpedanceParams
 from common.jit import kernel
 
@@ -55,12 +56,8 @@ class AdaptiveParams:
     grid_points: int = 3
 
     def __post_init__(self) -> None:
-        for name in ("width", "lyapunov_q", "radius"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
-        for name in ("gamma", "nu"):
-            if not getattr(self, name) >= 0.0:
-                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+        positive(self, "width", "lyapunov_q", "radius")
+        non_negative(self, "gamma", "nu")
         if self.centres not in ("cluster", "grid"):
             raise ValueError(f"centres: must be 'cluster' or 'grid', got {self.centres!r}")
         if self.max_rules < 1:

@@ -37,6 +37,7 @@ from common.arm import (
     trig,
     turned,
 )
+from common.checks import non_negative
 from common.hydro import MorisonK, MorisonParams, added_mass, morison_torque
 from common.integrate import State, combine, stage
 from common.jit import kernel
@@ -90,16 +91,12 @@ class WaterParams:
     current_seed: int = 1
 
     def __post_init__(self) -> None:
-        for name in ("current_gm_mu", "current_gm_sigma", "current_gm_bound"):
-            if not getattr(self, name) >= 0.0:
-                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+        non_negative(self, "current_gm_mu", "current_gm_sigma", "current_gm_bound")
         if not 1.0 <= self.current_gm_horizon_s <= 86400.0:
             raise ValueError(f"current_gm_horizon_s: must be in [1, 86400] s, got {self.current_gm_horizon_s!r}")
         if not 0.0 <= self.buoyancy < 1.0:
             raise ValueError(f"buoyancy: must be in [0, 1), got {self.buoyancy!r}")
-        for name in ("drag_linear", "drag_quadratic", "current_omega"):
-            if not getattr(self, name) >= 0.0:
-                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+        non_negative(self, "drag_linear", "drag_quadratic", "current_omega")
         if self.model not in ("point", "morison"):
             raise ValueError(f"model: must be 'point' or 'morison', got {self.model!r}")
         if self.model == "morison":

@@ -12,6 +12,7 @@ from functools import cached_property
 from typing import Literal, NamedTuple
 
 from common.arm import Vec2
+from common.checks import non_negative
 from common.jit import kernel
 
 
@@ -77,9 +78,7 @@ class HumanForceParams:
             raise ValueError(f"model: must be 'open-loop', 'spring-damper', 'chirp' or 'device', got {self.model!r}")
         if not all(0.0 <= r <= 2.0 for r in self.device_range):
             raise ValueError(f"device_range: each must be in [0, 2] m, got {list(self.device_range)!r}")
-        for name in ("stiffness", "damping", "reaction_s"):
-            if not getattr(self, name) >= 0.0:
-                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+        non_negative(self, "stiffness", "damping", "reaction_s")
         if not 0.0 < self.chirp_f0 <= self.chirp_f1 <= 100.0:
             raise ValueError(f"chirp_f0, chirp_f1: need 0 < chirp_f0 <= chirp_f1 <= 100 Hz, "
                              f"got {self.chirp_f0!r}, {self.chirp_f1!r}")  # fmt: skip

@@ -31,17 +31,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from scipy.signal import windows
 
 BINS = 24  # log-spaced frequency bins between the chirp's end frequencies
-
-
-def _tukey(n: int, alpha: float = 0.1) -> np.ndarray:
-    w = np.ones(n)
-    k = int(alpha * (n - 1) / 2.0)
-    if k > 0:
-        ramp = 0.5 * (1.0 - np.cos(np.pi * np.arange(k) / k))
-        w[:k], w[n - k :] = ramp, ramp[::-1]
-    return w
 
 
 def impedance(force: np.ndarray, velocity: np.ndarray, dt: float, f0: float, f1: float,
@@ -54,7 +46,7 @@ def impedance(force: np.ndarray, velocity: np.ndarray, dt: float, f0: float, f1:
     narrow lowest bins); Z is NaN in a bin without motion.
     """
     n = len(force)
-    w = _tukey(n)
+    w = windows.tukey(n, 0.1)
     fv = np.fft.rfft((force - force.mean()) * w)
     vv = np.fft.rfft((velocity - velocity.mean()) * w)
     freq = np.fft.rfftfreq(n, dt)

@@ -14,17 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from teleop.figures import COLORS
+from teleop.figures import COLORS, _plt
 from teleop.study import SimRun, Sweep, robustness
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _formatters():
@@ -49,7 +40,7 @@ def _grid(n: int, rows_per: int = 1) -> tuple[int, int]:
 
 def tracking(runs: list[SimRun], controller: str) -> bytes | None:
     """x of master and slave, and the force each feels from the other, over time: one column per run."""
-    traced = [(r, r.trace()) for r in runs if controller in r.results]
+    traced = [(r, r.trace) for r in runs if controller in r.results]
     keys = ("t", "xd", "master/x", "slave/x", "master/f_coupling", "slave/f_coupling")
     traced = [(r, t) for r, t in traced if t is not None and all(f"{controller}/{k}" in t for k in keys)]
     if not traced:

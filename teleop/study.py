@@ -14,6 +14,7 @@ import json
 import math
 import zipfile
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -38,8 +39,9 @@ class SimRun:
     def chirp(self) -> bool:
         return self.config["coupling"]["human"]["model"] == "chirp"
 
+    @cached_property
     def trace(self) -> dict[str, np.ndarray] | None:
-        """The run's ``trace.npz``, or None when there is none or it cannot be read."""
+        """The run's ``trace.npz`` (read once), or None when there is none or it cannot be read."""
         p = self.folder / "trace.npz"
         if not p.exists():
             return None
