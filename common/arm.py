@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 from common.checks import positive
 from common.jit import kernel
+from common.polymath import sincos
 
 Vec2 = tuple[float, float]
 Mat2 = tuple[float, float, float, float]
@@ -150,36 +151,14 @@ def jacobian_dot(p: Arm, q: Vec2, dq: Vec2) -> Mat2:
 
 Trig = tuple[float, float, float, float]  # sin q1, cos q1, sin q2, cos q2
 
-SMALL_TURN = 0.05  # [rad]: a turn this small is a rotation by polynomials, not a libm call
-_S = (1.0 / 6.0, 1.0 / 20.0, 1.0 / 42.0, 1.0 / 72.0)
-_C = (1.0 / 2.0, 1.0 / 12.0, 1.0 / 30.0, 1.0 / 56.0, 1.0 / 90.0)
 
-
-@kernel
+@kernel(inline=True)
 def trig(q: Vec2) -> Trig:
-    """(sin q1, cos q1, sin q2, cos q2) of ``q`` (2,) [rad]: two ``sincos`` calls compiled."""
-    return (math.sin(q[0]), math.cos(q[0]), math.sin(q[1]), math.cos(q[1]))
-
-
-@kernel
-def _turn(s: float, c: float, d: float, q: float) -> Vec2:
-    """sin and cos of q = (the angle whose sin, cos are s, c) + d [rad]."""
-    if not abs(d) <= SMALL_TURN:
-        return (math.sin(q), math.cos(q))
-    # Taylor series to d^9 and d^10: below 1e-22 for |d| <= 0.05, far under one ulp.
-    e = d * d
-    sd = d * (1.0 - e * _S[0] * (1.0 - e * _S[1] * (1.0 - e * _S[2] * (1.0 - e * _S[3]))))
-    cd = 1.0 - e * _C[0] * (1.0 - e * _C[1] * (1.0 - e * _C[2] * (1.0 - e * _C[3] * (1.0 - e * _C[4]))))
-    return (s * cd + c * sd, c * cd - s * sd)
-
-
-@kernel
-def turned(sc: Trig, d: Vec2, q: Vec2) -> Trig:
-    """``trig(q)`` for q = q0 + d, from ``sc`` = trig(q0): the RK4 stages' angles differ from the
-    step's start by h dq, a few milliradians, so a rotation replaces four libm calls."""
-    a = _turn(sc[0], sc[1], d[0], q[0])
-    b = _turn(sc[2], sc[3], d[1], q[1])
-    return (a[0], a[1], b[0], b[1])
+    """(sin q1, cos q1, sin q2, cos q2) of ``q`` (2,) [rad], by ``common.polymath.sincos``
+    (no libm call: a loop over runs' RK4 stages vectorizes)."""
+    s1, c1 = sincos(q[0])
+    s2, c2 = sincos(q[1])
+    return (s1, c1, s2, c2)
 
 
 @kernel
@@ -192,10 +171,11 @@ def forward_dynamics(p: Arm, q: Vec2, dq: Vec2, tau_total: Vec2) -> Vec2:
     return forward_dynamics_trig(p, trig(q), dq, tau_total)
 
 
-@kernel
+@kernel(divide_unchecked=True, inline=True)
 def forward_dynamics_trig(p: Arm, sc: Trig, dq: Vec2, tau_total: Vec2) -> Vec2:
     """``forward_dynamics`` at the joint angles whose ``trig`` is ``sc``: one pass for M, C
-    and G, since this runs four times per RK4 step."""
+    and G, since this runs four times per RK4 step. det M = m1 m2 l1^2 l2^2 + m2^2 l1^2 l2^2 sin^2 q2
+    > 0 for every q, so its division needs no zero check (which would stop vectorization)."""
     a, b, c, ga, gb = p.a, p.b, p.c, p.ga, p.gb
     s1, c1, s2, c2 = sc
     m12 = b + c * c2

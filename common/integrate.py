@@ -18,13 +18,13 @@ State = tuple[float, float, float, float]
 Derivative = Callable[[float, State], State]
 
 
-@kernel
+@kernel(inline=True)
 def stage(y: State, k: State, h: float) -> State:
     """y + h k, (4,) [SI]."""
     return (y[0] + h * k[0], y[1] + h * k[1], y[2] + h * k[2], y[3] + h * k[3])
 
 
-@kernel
+@kernel(inline=True)
 def combine(y: State, a: State, b: State, c: State, d: State, dt: float) -> State:
     """The RK4 update y + dt/6 (a + 2b + 2c + d) from the four slopes, (4,) [SI]."""
     s = dt / 6.0

@@ -60,15 +60,28 @@ if ENABLED:
     numba_config.CACHE_DIR = str(cache_dir())
 
 
-def kernel(fn: F) -> F:
+def kernel(fn: F | None = None, *, divide_unchecked: bool = False, inline: bool = False) -> Any:
     """Compile ``fn`` with numba (nopython, cached, GIL released, no reference counting)
     when enabled. A kernel never allocates: every array it touches is owned by its
     caller, so numba's atomic reference counts on them (``NRT_incref``/``decref`` on
     every view and every array pulled out of a NamedTuple, ~15 % of the offline loop)
-    are left out."""
+    are left out.
+
+    ``@kernel(divide_unchecked=True)``: float division without Python's zero check
+    (numba's ``error_model="numpy"``), whose raise branch stops LLVM from vectorizing
+    a loop that inlines the function. Only for functions whose divisors cannot be
+    zero; as plain Python they would still raise.
+
+    ``@kernel(inline=True)``: inlined into every compiled caller (numba's
+    ``inline="always"``): LLVM does not inline across numba's functions, and a
+    loop over SIMD lanes vectorizes only if its whole body is in view."""
+    if fn is None:
+        return lambda f: kernel(f, divide_unchecked=divide_unchecked, inline=inline)
     if not ENABLED:
         return fn
-    return numba.njit(cache=True, nogil=True, _nrt=False)(fn)  # type: ignore[no-any-return]
+    model = "numpy" if divide_unchecked else "python"
+    how = "always" if inline else "never"
+    return numba.njit(cache=True, nogil=True, _nrt=False, error_model=model, inline=how)(fn)
 
 
 def entry(fn: F) -> F:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -38,7 +39,7 @@ from common.side import (
     Y,
     divergence_code,
     divergence_reason,
-    side_advance,
+    side_advance_lanes,
     side_control,
 )
 
@@ -175,75 +176,180 @@ def _remote(rx: np.ndarray, hist: np.ndarray) -> tuple[bool, Remote, float, floa
     return True, r, h[H_T], rx[ARRIVAL]
 
 
+LANES = 8  # runs advanced together by ``simulate_lanes``: one 8-wide SIMD vector of doubles
+
+
+class Lanes(NamedTuple):
+    """The buffers of LANES runs of one config, each run's on the first axis: the sides' logs
+    (B, LOG_WIDTH, N), references (B, N, 8), sent states (B, N, HISTORY) and receivers
+    (B, RX_STATE); the sides' state vectors (B, SIDE_STATE); which runs still go (B,), each
+    run's next delivery to the master and to the slave (B, 2), its end (B, 3: ticks run,
+    divergence code, 0 = master / 1 = slave), and scratch for the plants (4, B), (2, B)."""
+
+    log_m: np.ndarray
+    log_s: np.ndarray
+    refs: np.ndarray
+    hist_m: np.ndarray
+    hist_s: np.ndarray
+    rx_m: np.ndarray
+    rx_s: np.ndarray
+    s_m: np.ndarray
+    s_s: np.ndarray
+    live: np.ndarray
+    cursor: np.ndarray
+    end: np.ndarray
+    ys: np.ndarray
+    us: np.ndarray
+
+
+@kernel(inline=True)
+def _tick(km: SideK, ks: SideK, sm: SideState, ss: SideState, m2s: Plan, s2m: Plan, L: Lanes, b: int,
+          k: int, t: float, max_age: float) -> None:  # fmt: skip
+    """Run ``b``'s deliveries and control ticks at tick ``k`` (time ``t`` [s])."""
+    if not L.live[b]:
+        return
+    rx_m, rx_s, hm, hs = L.rx_m[b], L.rx_s[b], L.hist_m[b], L.hist_s[b]
+    L.cursor[b, 0] = _deliver(rx_m, hs, s2m, L.cursor[b, 0], k, t, max_age)
+    L.cursor[b, 1] = _deliver(rx_s, hm, m2s, L.cursor[b, 1], k, t, max_age)
+    has, r, r_t, at = _remote(rx_m, hs)
+    om = side_control(km, sm, t, has, r, r_t, at, L.log_m[b, :, k])
+    has, r, r_t, at = _remote(rx_s, hm)
+    os_ = side_control(ks, ss, t, has, r, r_t, at, L.log_s[b, :, k])
+    _store(hm, k, t, om)
+    _store(hs, k, t, os_)
+    ref = L.refs[b, k]
+    ref[0], ref[1], ref[2], ref[3] = om.xd[0], om.xd[1], om.dxd[0], om.dxd[1]
+    ref[4], ref[5], ref[6], ref[7] = os_.xd[0], os_.xd[1], os_.dxd[0], os_.dxd[1]
+
+
 @kernel
 def _run(
-    km: SideK, sm: SideState, ks: SideK, ss: SideState, m2s: Plan, s2m: Plan,
-    n: int, dt: float, vmax: float, emax: float, max_age: float,
-    log_m: np.ndarray, log_s: np.ndarray, refs: np.ndarray, hist_m: np.ndarray, hist_s: np.ndarray,
-    rx_m: np.ndarray, rx_s: np.ndarray,
-) -> tuple[int, int, int]:  # fmt: skip
-    """The lockstep loop: (ticks run, divergence code, 0 = master / 1 = slave)."""
-    i_m = i_s = 0
+    km: SideK, ks: SideK, sms: tuple[SideState, ...], sss: tuple[SideState, ...],
+    m2s: tuple[Plan, ...], s2m: tuple[Plan, ...], L: Lanes, n: int, dt: float, vmax: float, emax: float,
+    max_age: float,
+) -> None:  # fmt: skip
+    """The lockstep loop of LANES independent runs of one config: the control ticks one run
+    at a time, the plants' advance over all runs at once (``side_advance_lanes``).
+
+    Each run's items are taken from the tuples by constant indices, one line a run: a
+    variable index into a tuple of NamedTuples copies the tuple (measured: the loop ran 2x
+    slower)."""
+    left = 0
+    for b in range(LANES):
+        left += 1 if L.live[b] else 0
     for k in range(n):
         t = k * dt
-        i_m = _deliver(rx_m, hist_s, s2m, i_m, k, t, max_age)
-        i_s = _deliver(rx_s, hist_m, m2s, i_s, k, t, max_age)
-        has, r, r_t, at = _remote(rx_m, hist_s)
-        om = side_control(km, sm, t, has, r, r_t, at, log_m[:, k])
-        has, r, r_t, at = _remote(rx_s, hist_m)
-        os_ = side_control(ks, ss, t, has, r, r_t, at, log_s[:, k])
-        _store(hist_m, k, t, om)
-        _store(hist_s, k, t, os_)
-        ref = refs[k]
-        ref[0], ref[1], ref[2], ref[3] = om.xd[0], om.xd[1], om.dxd[0], om.dxd[1]
-        ref[4], ref[5], ref[6], ref[7] = os_.xd[0], os_.xd[1], os_.dxd[0], os_.dxd[1]
-        side_advance(km, sm)
-        side_advance(ks, ss)
-        code = divergence_code(sm.s[Y : Y + 4], om.x, om.xd, vmax, emax)
-        if code != 0:
-            return k + 1, code, 0
-        code = divergence_code(ss.s[Y : Y + 4], os_.x, os_.xd, vmax, emax)
-        if code != 0:
-            return k + 1, code, 1
-    return n, 0, 0
+        _tick(km, ks, sms[0], sss[0], m2s[0], s2m[0], L, 0, k, t, max_age)
+        _tick(km, ks, sms[1], sss[1], m2s[1], s2m[1], L, 1, k, t, max_age)
+        _tick(km, ks, sms[2], sss[2], m2s[2], s2m[2], L, 2, k, t, max_age)
+        _tick(km, ks, sms[3], sss[3], m2s[3], s2m[3], L, 3, k, t, max_age)
+        _tick(km, ks, sms[4], sss[4], m2s[4], s2m[4], L, 4, k, t, max_age)
+        _tick(km, ks, sms[5], sss[5], m2s[5], s2m[5], L, 5, k, t, max_age)
+        _tick(km, ks, sms[6], sss[6], m2s[6], s2m[6], L, 6, k, t, max_age)
+        _tick(km, ks, sms[7], sss[7], m2s[7], s2m[7], L, 7, k, t, max_age)
+        side_advance_lanes(km, L.s_m, t, L.live, L.ys, L.us)
+        side_advance_lanes(ks, L.s_s, t, L.live, L.ys, L.us)
+        for b in range(LANES):
+            if not L.live[b]:
+                continue
+            ref = L.refs[b, k]
+            code = divergence_code(L.s_m[b, Y : Y + 4], _x(L.log_m[b], k), (ref[0], ref[1]), vmax, emax)
+            who = 0
+            if code == 0:
+                code = divergence_code(L.s_s[b, Y : Y + 4], _x(L.log_s[b], k), (ref[4], ref[5]), vmax, emax)
+                who = 1
+            if code != 0:
+                L.live[b] = False
+                L.end[b, 0], L.end[b, 1], L.end[b, 2] = k + 1, code, who
+                left -= 1
+        if left == 0:
+            return
+    for b in range(LANES):
+        if L.live[b]:
+            L.end[b, 0], L.end[b, 1], L.end[b, 2] = n, 0, 0
+
+
+X_COL = sum(w for _, w in LOG_COLUMNS[: [name for name, _ in LOG_COLUMNS].index("x")])  # x's first log row
+
+
+@kernel
+def _x(log: np.ndarray, k: int) -> tuple[float, float]:
+    """The end-effector position x [m] a side logged at tick ``k``."""
+    return (log[X_COL, k], log[X_COL + 1, k])
 
 
 def simulate(cfg: Config, controller: str, seed: int, run_id: str = "offline") -> SimResult:
     """Run one controller for ``cfg.sim.duration`` seconds of simulated time."""
-    master, slave = make_sides(cfg, controller, run_tag(run_id))
+    return simulate_lanes(cfg, controller, [seed], run_id)[0]
+
+
+def simulate_lanes(cfg: Config, controller: str, seeds: list[int], run_id: str = "offline") -> list[SimResult]:
+    """``simulate`` for each seed, up to LANES at a time in one loop: the same results, bit for bit."""
+    out: list[SimResult] = []
+    for i in range(0, len(seeds), LANES):
+        out += _simulate_batch(cfg, controller, seeds[i : i + LANES], run_id)
+    return out
+
+
+def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str) -> list[SimResult]:
+    tag = run_tag(run_id)
+    sides = [make_sides(cfg, controller, tag) for _ in seeds]
     dt = cfg.sim.dt
     n = round(cfg.sim.duration / dt)
-    rng_m2s, rng_s2m = channel_rngs(seed)
-    m2s = plan(cfg.channel.m2s, rng_m2s, n, dt, delay_trace(cfg.channel.m2s))
-    s2m = plan(cfg.channel.s2m, rng_s2m, n, dt, delay_trace(cfg.channel.s2m))
-    # Column-major (one contiguous row per logged value): the metrics read whole columns.
+    nl = len(seeds)
+    plans = []
+    for seed in seeds:
+        rng_m2s, rng_s2m = channel_rngs(seed)
+        plans.append((plan(cfg.channel.m2s, rng_m2s, n, dt, delay_trace(cfg.channel.m2s)),
+                      plan(cfg.channel.s2m, rng_s2m, n, dt, delay_trace(cfg.channel.s2m))))  # fmt: skip
+    # Column-major per run (one contiguous row per logged value): the metrics read whole columns.
     # Not zeroed: the loop writes every column of tick k before anything reads it, and the
-    # result keeps only the ticks that ran.
-    log_m, log_s = np.empty((LOG_WIDTH, n)), np.empty((LOG_WIDTH, n))
-    refs = np.empty((n, 8))  # x_d, dx_d of the master, then of the slave
-    hist_m, hist_s = np.empty((n, HISTORY)), np.empty((n, HISTORY))
-    rx_m, rx_s = np.zeros(RX_STATE), np.zeros(RX_STATE)
+    # results keep only the ticks that ran.
+    log_m, log_s = np.empty((nl, LOG_WIDTH, n)), np.empty((nl, LOG_WIDTH, n))
+    # Always LANES runs, so that the loop is compiled once: the missing ones are never live
+    # (stand-ins that only fill the tuples and the plants' vector).
+    pad = LANES - nl
+    masters = [m for m, _ in sides] + [sides[0][0]] * pad
+    slaves = [s for _, s in sides] + [sides[0][1]] * pad
+    s_m, s_s = np.stack([m.st.s for m in masters]), np.stack([s.st.s for s in slaves])
+    L = Lanes(log_m, log_s, np.empty((nl, n, 8)), np.empty((nl, n, HISTORY)), np.empty((nl, n, HISTORY)),
+              np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s,
+              np.array([True] * nl + [False] * pad), np.zeros((LANES, 2), dtype=np.int64), np.zeros((LANES, 3)),
+              np.empty((4, LANES)), np.empty((2, LANES)))  # fmt: skip
+    # Each run's side states work on its row of s_m, s_s (copied back into the sides after).
+    sms = tuple(SideState(s_m[b], m.st.ctrl) for b, m in enumerate(masters))
+    sss = tuple(SideState(s_s[b], s.st.ctrl) for b, s in enumerate(slaves))
+    m2s = tuple([p[0] for p in plans] + [plans[0][0]] * pad)
+    s2m = tuple([p[1] for p in plans] + [plans[0][1]] * pad)
     vmax, emax = cfg.sim.max_joint_speed, cfg.sim.max_task_error
-    steps, code, who = _run(master.k, master.st, slave.k, slave.st, m2s, s2m, n, dt, vmax, emax, MAX_AGE_S,
-                            log_m, log_s, refs, hist_m, hist_s, rx_m, rx_s)  # fmt: skip
-    reason = divergence_reason(("master", "slave")[who], code, vmax, emax)
-    return SimResult(
-        controller=controller,
-        seed=seed,
-        t=np.arange(steps) * dt,
-        xd=refs[:steps, 0:2].copy(),
-        dxd=refs[:steps, 2:4].copy(),
-        master=split_columns(log_m[:, :steps].T, refs[:steps, 0:4]),
-        slave=split_columns(log_s[:, :steps].T, refs[:steps, 4:8]),
-        delays_m2s=_delays(m2s, steps, dt),
-        delays_s2m=_delays(s2m, steps, dt),
-        channel={"m2s": _link_stats(m2s, steps, rx_s), "s2m": _link_stats(s2m, steps, rx_m)},
-        receivers={"master": _rx_stats(rx_m), "slave": _rx_stats(rx_s)},
-        safety={side.role: safety_stats(side) for side in (master, slave)},
-        diverged=reason is not None,
-        diverged_reason=reason,
-        steps=steps,
-    )
+    _run(sides[0][0].k, sides[0][1].k, sms, sss, m2s, s2m, L, n, dt, vmax, emax, MAX_AGE_S)
+    for b, (master, slave) in enumerate(sides):
+        master.st.s[:], slave.st.s[:] = s_m[b], s_s[b]
+    refs, rx_m, rx_s, end = L.refs, L.rx_m, L.rx_s, L.end
+    results = []
+    for b, seed in enumerate(seeds):
+        steps, code, who = int(end[b, 0]), int(end[b, 1]), int(end[b, 2])
+        master, slave = sides[b]
+        m2s, s2m = plans[b]
+        reason = divergence_reason(("master", "slave")[who], code, vmax, emax)
+        results.append(SimResult(
+            controller=controller,
+            seed=seed,
+            t=np.arange(steps) * dt,
+            xd=refs[b, :steps, 0:2].copy(),
+            dxd=refs[b, :steps, 2:4].copy(),
+            master=split_columns(log_m[b, :, :steps].T, refs[b, :steps, 0:4]),
+            slave=split_columns(log_s[b, :, :steps].T, refs[b, :steps, 4:8]),
+            delays_m2s=_delays(m2s, steps, dt),
+            delays_s2m=_delays(s2m, steps, dt),
+            channel={"m2s": _link_stats(m2s, steps, rx_s[b]), "s2m": _link_stats(s2m, steps, rx_m[b])},
+            receivers={"master": _rx_stats(rx_m[b]), "slave": _rx_stats(rx_s[b])},
+            safety={side.role: safety_stats(side) for side in (master, slave)},
+            diverged=reason is not None,
+            diverged_reason=reason,
+            steps=steps,
+        ))  # fmt: skip
+    return results
 
 
 def _delays(p: Plan, steps: int, dt: float) -> np.ndarray:

@@ -56,6 +56,7 @@ from common.plant import (
     disturbance,
     generalized_force,
     plant_params,
+    plant_step_lanes,
     plant_step_trig,
 )
 from common.safety import (
@@ -255,6 +256,22 @@ def side_advance(k: SideK, st: SideState) -> None:
     y = plant_step_trig(k.plant, s[T], y, sc, (s[U], s[U + 1]), k.dt)
     s[Y], s[Y + 1], s[Y + 2], s[Y + 3] = y
     s[T] += k.dt
+
+
+@kernel
+def side_advance_lanes(k: SideK, s: np.ndarray, t: float, live: np.ndarray, ys: np.ndarray, us: np.ndarray) -> None:
+    """``side_advance`` of B runs of one side at once, after their control ticks at ``t`` [s]:
+    ``s`` (B, SIDE_STATE) their state vectors, one row a run; only the runs with ``live[b]``
+    are advanced. ``ys`` (4, B) and ``us`` (2, B) are scratch. Each run gets ``side_advance``'s bits."""
+    n = s.shape[0]
+    for b in range(n):
+        ys[0, b], ys[1, b], ys[2, b], ys[3, b] = s[b, Y], s[b, Y + 1], s[b, Y + 2], s[b, Y + 3]
+        us[0, b], us[1, b] = s[b, U], s[b, U + 1]
+    plant_step_lanes(k.plant, t, ys, us, live, k.dt, n)
+    for b in range(n):
+        if live[b]:
+            s[b, Y], s[b, Y + 1], s[b, Y + 2], s[b, Y + 3] = ys[0, b], ys[1, b], ys[2, b], ys[3, b]
+            s[b, T] += k.dt
 
 
 @kernel

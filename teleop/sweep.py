@@ -128,29 +128,56 @@ def _cell_config(base: Config, axes: list[Axis], run: Run) -> Config:
 
 def run_one(base: Config, axes: list[Axis], run: Run) -> dict[str, Any]:
     """One sweep run, in a worker: the same calls as ``teleop sim``, and its row."""
-    from common.lockstep import simulate
+    return run_batch(base, axes, [run])[0]
+
+
+def run_batch(base: Config, axes: list[Axis], batch: list[Run]) -> list[dict[str, Any]]:
+    """Runs of one cell (up to ``LANES`` seeds) in one lockstep loop (``simulate_lanes``:
+    bit-identical to ``teleop sim`` of each), and their rows. A run that cannot even be set up,
+    or that raises, is recorded with its error (the others of its batch are then run alone)."""
+    from common.lockstep import simulate_lanes
     from common.metrics import compute
 
     t = time.perf_counter()
-    row: dict[str, Any] = {"cell": run.cell, "controller": run.controller, **dict(run.params), "seed": run.seed}
+    run = batch[0]
+    assert all(r.cell == run.cell for r in batch), "a batch is one cell"
     try:
         cfg = _cell_config(base, axes, run)
-        r = simulate(cfg, run.controller, run.seed)
-        m = compute(cfg, r)
-        row |= flatten({k: v for k, v in m.items() if k not in ("channel", "receivers")})
-        row["error"] = None
-    except (ValueError, ArithmeticError) as err:  # a run that cannot even be set up is recorded too
-        row |= {"diverged": True, "error": f"{type(err).__name__}: {err}"}
-    row["wall_s"] = time.perf_counter() - t
-    _WORKER["runs"] += 1
-    if _WORKER["runs"] % GC_EVERY == 0 and not gc.isenabled():
+        results = simulate_lanes(cfg, run.controller, [r.seed for r in batch])
+        rows = [_row(r, flatten({k: v for k, v in compute(cfg, res).items() if k not in ("channel", "receivers")}))
+                for r, res in zip(batch, results)]  # fmt: skip
+    except (ValueError, ArithmeticError) as err:
+        if len(batch) > 1:
+            return [row for r in batch for row in run_batch(base, axes, [r])]
+        rows = [_row(run, {"diverged": True, "error": f"{type(err).__name__}: {err}"})]
+    wall = (time.perf_counter() - t) / len(batch)
+    for row in rows:
+        row["wall_s"] = wall
+    _WORKER["runs"] += len(batch)
+    if _WORKER["runs"] // GC_EVERY != (_WORKER["runs"] - len(batch)) // GC_EVERY and not gc.isenabled():
         gc.collect()
-    return row
+    return rows
+
+
+def _row(run: Run, metrics: dict[str, Any]) -> dict[str, Any]:
+    row: dict[str, Any] = {"cell": run.cell, "controller": run.controller, **dict(run.params), "seed": run.seed}
+    return row | {"error": None} | metrics
+
+
+def batches(todo: list[Run], size: int) -> list[list[Run]]:
+    """``todo`` in order, cut into batches of at most ``size`` runs of one cell each."""
+    out: list[list[Run]] = []
+    for r in todo:
+        if out and out[-1][0].cell == r.cell and len(out[-1]) < size:
+            out[-1].append(r)
+        else:
+            out.append([r])
+    return out
 
 
 def _pool_worker() -> None:
     """A local pool's worker: no automatic garbage collection (a run frees its objects by
-    reference counting; ``run_one`` collects every GC_EVERY runs)."""
+    reference counting; ``run_batch`` collects every GC_EVERY runs)."""
     gc.disable()
 
 
@@ -181,30 +208,37 @@ class Progress:
 
 def execute(base: Config, axes: list[Axis], todo: list[Run], out: Path, args: argparse.Namespace,
             progress: Progress) -> None:  # fmt: skip
-    """Run ``todo`` on the chosen executor, saving each row as it arrives."""
+    """Run ``todo`` on the chosen executor, in batches of one cell's seeds, saving each row as it arrives."""
+    from common.lockstep import LANES
+
+    work = batches(todo, LANES)
     if args.executor == "dask":
         try:
             from dask.distributed import Client, as_completed
         except ImportError:
             raise RuntimeError("--executor dask needs the dask extra: pip install -e '.[dask]'") from None
         with Client(args.scheduler) as client:
-            futures = {client.submit(run_one, base, axes, r, pure=False): r for r in todo}
+            futures = {client.submit(run_batch, base, axes, b, pure=False): b for b in work}
             for fut in as_completed(futures):
-                write_json(_path(out, futures[fut]), fut.result())
-                progress.step()
+                _save(out, futures[fut], fut.result(), progress)
         return
     workers = args.workers or os.cpu_count() or 1
     with ProcessPoolExecutor(max_workers=workers, initializer=_pool_worker) as pool:
         pending = {}
-        queue = list(reversed(todo))
+        queue = list(reversed(work))
         while queue or pending:
-            while queue and len(pending) < 4 * workers:  # bounded: a 100k-run sweep is not 100k futures
-                r = queue.pop()
-                pending[pool.submit(run_one, base, axes, r)] = r
+            while queue and len(pending) < 2 * workers:  # bounded: a 100k-run sweep is not 100k futures
+                b = queue.pop()
+                pending[pool.submit(run_batch, base, axes, b)] = b
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
-                write_json(_path(out, pending.pop(fut)), fut.result())
-                progress.step()
+                _save(out, pending.pop(fut), fut.result(), progress)
+
+
+def _save(out: Path, batch: list[Run], rows: list[dict[str, Any]], progress: Progress) -> None:
+    for r, row in zip(batch, rows):
+        write_json(_path(out, r), row)
+        progress.step()
 
 
 def summarize(rows: list[dict[str, Any]], axes: list[Axis]) -> list[dict[str, Any]]:

@@ -15,7 +15,7 @@ from common import jit
 from common.channel import LinkParams
 from common.config import from_dict
 from common.linkplan import _plan_per_packet, plan
-from common.lockstep import SimResult, simulate
+from common.lockstep import SimResult, simulate, simulate_lanes
 from common.stepwise import simulate_stepwise
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -164,3 +164,18 @@ def test_the_cache_is_keyed_on_the_whole_core(tmp_path: Path) -> None:
     arm = tmp_path / "arm.py"
     arm.write_text(arm.read_text() + "\n# an edit\n")
     assert jit.source_hash(tmp_path) != before
+
+
+def test_runs_in_lanes_are_bit_identical_to_runs_alone() -> None:
+    """simulate_lanes steps LANES runs together (their plants in SIMD lanes); each run must come
+    out as it does alone: in full batches and a partial one, with runs that diverge at different
+    ticks, and on a wet plant (whose advance is not vectorized)."""
+    for case, controller, seeds in (("paper", "anfis-dob", list(range(1, 11))), ("divergent", "pid", [1, 2, 3]),
+                                    ("wet", "pid", [1, 2])):  # fmt: skip
+        cfg = from_dict(CASES[case])
+        together = simulate_lanes(cfg, controller, seeds)
+        assert [r.seed for r in together] == seeds
+        for r in together:
+            _assert_same(simulate(cfg, controller, r.seed), r, f"{case} seed {r.seed} in lanes vs alone")
+    steps = {r.steps for r in simulate_lanes(from_dict(CASES["divergent"]), "pid", [1, 2, 3])}
+    assert len(steps) == 3  # the lanes really stopped at different ticks

@@ -1,0 +1,82 @@
+"""The core's branch-free sin/cos (common.polymath) against libm, and the plant's SIMD lanes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common import jit
+from common.arm import ArmParams, trig
+from common.plant import (
+    DisturbanceParams,
+    WaterParams,
+    plant_params,
+    plant_step,
+    plant_step_lanes,
+    rk4_dry,
+    rk4_general,
+)
+from common.polymath import sincos
+
+
+def _ulps(got: float, ref: float) -> float:
+    return abs(got - ref) / float(np.spacing(abs(ref))) if ref != 0.0 else abs(got)
+
+
+@pytest.mark.parametrize("lim", [math.pi, 100.0, 1e5])
+def test_sincos_is_within_two_ulp_of_libm(lim: float) -> None:
+    xs = np.random.default_rng(1).uniform(-lim, lim, 20_000)
+    xs = np.concatenate([xs, np.arange(-8, 9) * math.pi / 4, [0.0, -0.0, 1e-300, 5e-324]])
+    worst = max(max(_ulps(s, math.sin(x)), _ulps(c, math.cos(x))) for x in xs for s, c in [sincos(float(x))])
+    assert worst <= 2.0
+
+
+def test_sincos_of_nan_and_inf_is_nan_and_of_zero_exact() -> None:
+    for x in (math.nan, math.inf, -math.inf):
+        assert all(math.isnan(v) for v in sincos(x))
+    assert sincos(0.0) == (0.0, 1.0)
+
+
+def test_the_general_rk4_gives_the_dry_one_bits_on_a_dry_plant() -> None:
+    """Two tableaux, one for dry plants (branch-free, vectorized) and one for wet: they must agree."""
+    pk = plant_params(ArmParams(), DisturbanceParams(), WaterParams(), 1)
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        y = tuple(float(v) for v in rng.uniform(-3, 3, 4))
+        u = tuple(float(v) for v in rng.uniform(-20, 20, 2))
+        sc = trig((y[0], y[1]))
+        assert rk4_general(pk, 0.3, y, sc, u, 1e-3) == rk4_dry(pk.dyn, y, sc, u, 1e-3)
+
+
+WET = WaterParams(enabled=True, drag_linear=1.0, current_velocity=(0.1, 0))
+
+
+@pytest.mark.parametrize("water", [WaterParams(), WET])
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_plant_lanes_give_each_run_the_bits_of_its_own_step(water: WaterParams, substeps: int) -> None:
+    pk = plant_params(ArmParams(), DisturbanceParams(), water, substeps)
+    rng = np.random.default_rng(3)
+    b = 11  # a full 8-wide vector and a remainder
+    ys, us = rng.uniform(-2, 2, (4, b)), rng.uniform(-5, 5, (2, b))
+    live = np.ones(b, dtype=np.bool_)
+    ref = ys.copy()
+    for _ in range(50):
+        for i in range(b):
+            ref[:, i] = plant_step(pk, 0.1, tuple(ref[:, i]), tuple(us[:, i]), 1e-3)
+        plant_step_lanes(pk, 0.1, ys, us, live, 1e-3, b)
+    assert np.array_equal(ys, ref)
+
+
+@pytest.mark.skipif(jit.python_mode(), reason="numba is off: nothing is vectorized")
+def test_the_dry_plant_lanes_are_vectorized() -> None:
+    """The point of the lanes: LLVM turned the loop over runs into packed SIMD arithmetic."""
+    import numba
+
+    pk = plant_params(ArmParams(), DisturbanceParams(), WaterParams(), 1)
+    ys, us, live = np.zeros((4, 8)), np.zeros((2, 8)), np.ones(8, dtype=np.bool_)
+    fresh = numba.njit(error_model="numpy", _nrt=False)(plant_step_lanes.py_func)  # not from the cache
+    fresh(pk, 0.0, ys, us, live, 1e-3, 8)
+    llvm = fresh.inspect_llvm(fresh.signatures[0])
+    assert "x double>" in llvm and "fdiv <" in llvm  # packed doubles, and packed divisions
