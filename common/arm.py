@@ -213,7 +213,7 @@ def terms(p: Arm, q: Vec2, dq: Vec2) -> ArmTerms:
     return terms_trig(p, q, dq, trig(q))
 
 
-@kernel
+@kernel(inline=True)
 def terms_trig(p: Arm, q: Vec2, dq: Vec2, sc: Trig) -> ArmTerms:
     """``terms`` with ``sc`` = trig(q) given (one trig serves the true and the nominal arm)."""
     a, b, c, ga, gb = p.a, p.b, p.c, p.ga, p.gb
@@ -246,7 +246,7 @@ def task_velocity(j: Mat2, dq: Vec2) -> Vec2:
     return (j[0] * dq[0] + j[1] * dq[1], j[2] * dq[0] + j[3] * dq[1])
 
 
-@kernel
+@kernel(inline=True)
 def task_acceleration(j: Mat2, dj: Mat2, dq: Vec2, ddq: Vec2) -> Vec2:
     """ddx = J ddq + dJ dq, (2,) [m/s^2]."""
     return (
@@ -255,19 +255,19 @@ def task_acceleration(j: Mat2, dj: Mat2, dq: Vec2, ddq: Vec2) -> Vec2:
     )
 
 
-@kernel
+@kernel(inline=True)
 def transpose_times(a: Mat2, v: Vec2) -> Vec2:
     """A^T v for a row-major 2x2 ``a`` (used for J^T f)."""
     return (a[0] * v[0] + a[2] * v[1], a[1] * v[0] + a[3] * v[1])
 
 
-@kernel
+@kernel(inline=True)
 def mat_times(a: Mat2, v: Vec2) -> Vec2:
     """A v for a row-major 2x2 ``a``."""
     return (a[0] * v[0] + a[1] * v[1], a[2] * v[0] + a[3] * v[1])
 
 
-@kernel
+@kernel(inline=True)
 def solve(a: Mat2, b: Vec2) -> Vec2:
     """Solve A y = b for a row-major 2x2 ``a`` (Cramer's rule).
 

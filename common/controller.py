@@ -136,7 +136,7 @@ def controller_params(
     return k, st
 
 
-@kernel
+@kernel(inline=True)
 def _solve_damped(a: Mat2, b: Vec2) -> Vec2:
     """A^-1 b, or a damped least-squares solution near a singularity (|det| <= 1e-4)."""
     eps = 1e-4
@@ -151,14 +151,14 @@ def _solve_damped(a: Mat2, b: Vec2) -> Vec2:
     return transpose_times(a, y)
 
 
-@kernel
+@kernel(inline=True)
 def _clamp(v: float, lim: float) -> float:
     """min(lim, max(-lim, v)) with Python's semantics (NaN gives -lim)."""
     m = v if v > -lim else -lim
     return m if m < lim else lim
 
 
-@kernel
+@kernel(inline=True)
 def _pid(k: PidK, s: np.ndarray, e: Vec2, de: Vec2, f_ext: Vec2) -> Vec2:
     """PID force on the impedance error e - e_ideal [N]."""
     if s[HAS_IDEAL] == 0.0:
@@ -175,13 +175,13 @@ def _pid(k: PidK, s: np.ndarray, e: Vec2, de: Vec2, f_ext: Vec2) -> Vec2:
     return out
 
 
-@kernel
+@kernel(inline=True)
 def _ideal_step(k: PidK, s: np.ndarray, f: Vec2) -> None:
     ie, ide = ideal_step(k.ideal, (s[IDEAL_E], s[IDEAL_E + 1]), (s[IDEAL_DE], s[IDEAL_DE + 1]), f)
     s[IDEAL_E], s[IDEAL_E + 1], s[IDEAL_DE], s[IDEAL_DE + 1] = ie[0], ie[1], ide[0], ide[1]
 
 
-@kernel
+@kernel(inline=True)
 def control_update(
     k: CtrlK, st: CtrlState, q: Vec2, dq: Vec2, xd: Vec2, dxd: Vec2, ddxd: Vec2, f_ext: Vec2, z: Vec4, q_ref: Vec2,
     sc: Trig,
@@ -233,7 +233,7 @@ def control_update(
     return ControlOutput(tau, d_hat, f_comp, w_norm), t
 
 
-@kernel
+@kernel(inline=True)
 def control_applied(k: CtrlK, st: CtrlState, tau: Vec2, jac: Mat2, f_ext: Vec2) -> None:
     """The torque really applied this tick, when limits or a safe state changed it [N m]."""
     if k.has_dob:

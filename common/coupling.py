@@ -227,13 +227,13 @@ def coupling_state(x0: Vec2) -> np.ndarray:
     return w
 
 
-@kernel
+@kernel(inline=True)
 def no_remote() -> Remote:
     z = (0.0, 0.0)
     return Remote(z, z, z, z, z, z, z, z)
 
 
-@kernel
+@kernel(inline=True)
 def _tdpa_master(c: CouplingK, w: np.ndarray, r: Remote, dx: Vec2) -> tuple[Vec2, float]:
     """The reflected force k_f f_s through the master port's passivity controller, and its
     damper beta [N s/m]: F - beta dx_m, beta dissipating what the port would put out beyond
@@ -247,7 +247,7 @@ def _tdpa_master(c: CouplingK, w: np.ndarray, r: Remote, dx: Vec2) -> tuple[Vec2
     return f_c, pc
 
 
-@kernel
+@kernel(inline=True)
 def _wave_master(c: CouplingK, has: bool, r: Remote, dx: Vec2) -> tuple[Vec2, Vec2]:
     """The force the wave line puts on the master, -F_m = -(b dx_m - sqrt(2b) v), and the wave
     u = sqrt(2b) dx_m - v it sends (v: the slave's returning wave, 0 before any)."""
@@ -256,7 +256,7 @@ def _wave_master(c: CouplingK, has: bool, r: Remote, dx: Vec2) -> tuple[Vec2, Ve
     return (-f_m[0], -f_m[1]), (c.sqrt2b * dx[0] - v[0], c.sqrt2b * dx[1] - v[1])
 
 
-@kernel
+@kernel(inline=True)
 def _tdpa_slave(c: CouplingK, w: np.ndarray, has: bool, r: Remote, f_e: Vec2) -> tuple[Vec2, Vec2, float]:
     """The slave port: the velocity command dx_c (the delayed master's, with drift compensation,
     through the port's conductance gamma), the reference x_sd it integrates (advanced in ``w``),
@@ -273,7 +273,7 @@ def _tdpa_slave(c: CouplingK, w: np.ndarray, has: bool, r: Remote, f_e: Vec2) ->
     return xd, dxd, pc
 
 
-@kernel
+@kernel(inline=True)
 def _wave_slave(c: CouplingK, w: np.ndarray, has: bool, r: Remote, f_e: Vec2) -> tuple[Vec2, Vec2, Vec2]:
     """The slave's end of the wave line: from the delayed wave u, the velocity dx_w, the returning
     wave v, and the reference x_sd = integral of dx_w + drift (x_m - x_sd) (advanced in ``w``)."""
@@ -288,7 +288,7 @@ def _wave_slave(c: CouplingK, w: np.ndarray, has: bool, r: Remote, f_e: Vec2) ->
     return xd, dxd, wave
 
 
-@kernel
+@kernel(inline=True)
 def master_coupling(c: CouplingK, w: np.ndarray, t: float, has: bool, r: Remote, q: Vec2, x: Vec2, dx: Vec2) -> Coupled:
     """The master's reference and forces at ``t`` [s]; ``q``, ``x``, ``dx``: its own
     joint position [rad], task position [m] and velocity [m/s]; ``w``: its coupling state."""
@@ -316,7 +316,7 @@ def master_coupling(c: CouplingK, w: np.ndarray, t: float, has: bool, r: Remote,
     return Coupled(xd, dxd, ddxd, f_ext, f_ext, f_h, f_c, z, wave, q_ref, (w[ENERGY + E_IN], w[ENERGY + E_OUT]), pc)
 
 
-@kernel
+@kernel(inline=True)
 def slave_coupling(c: CouplingK, w: np.ndarray, t: float, has: bool, r: Remote, q: Vec2, x: Vec2, dx: Vec2) -> Coupled:
     """The slave's reference and environment force at ``t`` [s]; ``q``, ``x``, ``dx``: its
     own joint position [rad], task position [m] and velocity [m/s]; ``w``: its coupling

@@ -64,7 +64,7 @@ def biquad_params(taus: tuple[float, float], dt: float, method: str) -> BiquadK:
     return BiquadK((b[0] / a[0], b[1] / a[0], b[2] / a[0]), (a[1] / a[0], a[2] / a[0]))
 
 
-@kernel
+@kernel(inline=True)
 def biquad(f: BiquadK, z: np.ndarray, i: int, x: float) -> float:
     """One sample of the section whose state (z1, z2) is ``z[i], z[i + 1]``
     (direct form II transposed)."""
@@ -115,7 +115,7 @@ def dob_state() -> np.ndarray:
     return s
 
 
-@kernel
+@kernel(inline=True)
 def dob_estimate(k: DobK, s: np.ndarray, t: ArmTerms, dq: Vec2) -> Vec2:
     """Update and return d_hat, (2,) [N m], from the nominal-model terms ``t``
     at the sampled state and the sampled ``dq`` [rad/s]."""
@@ -142,7 +142,7 @@ def dob_hold(s: np.ndarray, periods: int) -> None:
     s[PERIODS] += periods
 
 
-@kernel
+@kernel(inline=True)
 def dob_applied(s: np.ndarray, tau: Vec2, jac: Mat2, f_ext: Vec2) -> None:
     """Record the generalized force held over the coming period: tau + J^T f_ext [N m]."""
     jt = transpose_times(jac, f_ext)

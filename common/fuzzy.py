@@ -128,7 +128,7 @@ def basis_state(params: AdaptiveParams) -> BasisState:
     return st
 
 
-@kernel
+@kernel(inline=True)
 def basis_output(k: BasisK, st: BasisState, z: Vec4) -> Vec2:
     """F = W^T Phi(z), (2,) [N]; grows a rule first when clustering says so."""
     z0, z1, z2, z3 = z
@@ -162,7 +162,7 @@ def basis_output(k: BasisK, st: BasisState, z: Vec4) -> Vec2:
     return (f0 * scale, f1 * scale)
 
 
-@kernel
+@kernel(inline=True)
 def basis_adapt(k: BasisK, st: BasisState, e: Vec2, de: Vec2) -> float:
     """One Euler step of dW/dt with the Phi of the last output; returns |W|_F [N]."""
     pb0, pb1 = k.pb0, k.pb1

@@ -58,7 +58,7 @@ class ImpedanceParams:
         return a, bm
 
 
-@kernel
+@kernel(inline=True)
 def impedance_command(p: Impedance, e: Vec2, de: Vec2, f: Vec2) -> Vec2:
     """Error acceleration H^-1 (f - B de - K e), (2,) [m/s^2]; e [m], de [m/s], f [N]."""
     h, b, k = p.H, p.B, p.K
@@ -88,7 +88,7 @@ def ideal_coefficients(params: ImpedanceParams, dt: float) -> IdealK:
     return IdealK(*out)  # type: ignore[arg-type]
 
 
-@kernel
+@kernel(inline=True)
 def ideal_step(c: IdealK, e: Vec2, de: Vec2, f: Vec2) -> tuple[Vec2, Vec2]:
     """(e, de) one period later under the held force ``f`` (2,) [N]; e [m], de [m/s]."""
     a0, b0, a1, b1 = c.ad0, c.bd0, c.ad1, c.bd1

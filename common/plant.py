@@ -176,7 +176,7 @@ def current(pk: PlantK, t: float) -> Vec2:
     return (cv[0] + ca[0] * s + g[0], cv[1] + ca[1] * s + g[1])
 
 
-@kernel
+@kernel(inline=True)
 def disturbance(pk: PlantK, t: float) -> Vec2:
     """Joint-space disturbance d(t), (2,) [N m]."""
     c, a, w = pk.d_constant, pk.d_amplitude, pk.d_omega
@@ -213,7 +213,7 @@ def hydro_torque(pk: PlantK, t: float, q: Vec2, dq: Vec2) -> Vec2:
     return (-e[1] * f1[0] + e[0] * f1[1] + t2[0], t2[1])
 
 
-@kernel
+@kernel(inline=True)
 def generalized_force(pk: PlantK, t: float, k: ArmTerms, tau: Vec2, f_ext: Vec2) -> Vec2:
     """Held input tau + J^T f_ext + d(t), (2,) [N m]; ``k``: terms of ``pk.dyn``."""
     jt_f = transpose_times(k.J, f_ext)
@@ -221,7 +221,7 @@ def generalized_force(pk: PlantK, t: float, k: ArmTerms, tau: Vec2, f_ext: Vec2)
     return (tau[0] + jt_f[0] + d[0], tau[1] + jt_f[1] + d[1])
 
 
-@kernel
+@kernel(inline=True)
 def acceleration(pk: PlantK, t: float, k: ArmTerms, dq: Vec2, u: Vec2) -> Vec2:
     """True ddq [rad/s^2] under held generalized force ``u`` (2,) [N m] at the state
     whose terms (of ``pk.dyn``) are ``k``."""

@@ -68,7 +68,7 @@ TRIPPED, TRIPS, TRIPPED_TICKS, HAS_START, T_START, WATCHDOG_STATE = 0, 1, 2, 3, 
 NO_EVENT, TRIPPED_EVENT, RECOVERED_EVENT = 0, 1, 2
 
 
-@kernel
+@kernel(inline=True)
 def watchdog_update(timeout: float, s: np.ndarray, t: float, has_arrival: bool, last_arrival: float) -> int:
     """Advance the watchdog ``s`` to time ``t`` [s]; ``last_arrival`` [s] of the newest
     accepted packet (if ``has_arrival``). Returns TRIPPED_EVENT or RECOVERED_EVENT on a
@@ -120,7 +120,7 @@ class Watchdog:
 EVENTS = (None, "tripped", "recovered")
 
 
-@kernel
+@kernel(inline=True)
 def hold_torque(p: Safety, q: Vec2, dq: Vec2, q_hold: Vec2, g_hat: Vec2) -> Vec2:
     """The safe state's torque: gravity compensation plus a damped hold at ``q_hold`` [N m]."""
     return (
@@ -129,7 +129,7 @@ def hold_torque(p: Safety, q: Vec2, dq: Vec2, q_hold: Vec2, g_hat: Vec2) -> Vec2
     )
 
 
-@kernel
+@kernel(inline=True)
 def _limit_joint(p: Safety, i: int, tau: float, dq: float) -> tuple[float, int, int]:
     out, n_dq, n_tau = tau, 0, 0
     over = abs(dq) - p.dq_max[i]
@@ -146,7 +146,7 @@ def _limit_joint(p: Safety, i: int, tau: float, dq: float) -> tuple[float, int, 
     return out, n_dq, n_tau
 
 
-@kernel
+@kernel(inline=True)
 def limit(p: Safety, tau: Vec2, dq: Vec2) -> tuple[Vec2, int, int]:
     """Apply the joint-speed damper and the torque clip: (tau [N m], joints speed-limited, joints clipped)."""
     t0, a0, b0 = _limit_joint(p, 0, tau[0], dq[0])

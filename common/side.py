@@ -308,7 +308,7 @@ def divergence_reason(role: str, code: int, max_joint_speed: float, max_task_err
     return f"{role} " + DIVERGED[code].format(speed=max_joint_speed, error=max_task_error)  # type: ignore[union-attr]
 
 
-@kernel
+@kernel(inline=True)
 def _solve_transposed(j: Mat2, v: Vec2) -> Vec2:
     """J^-T v (0 at a singularity): a joint disturbance as a task-space force [N]."""
     det = j[0] * j[3] - j[1] * j[2]
