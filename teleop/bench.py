@@ -44,7 +44,7 @@ from benchmarks.naive import NaiveSide
 from common.config import Config
 from common.coupling import Remote
 from common.jit import entry
-from common.lockstep import make_sides, simulate
+from common.lockstep import LANES, make_sides, simulate, simulate_lanes
 from common.side import LOG_WIDTH, SideK, SideState, side_advance, side_control
 from common.stepwise import simulate_stepwise
 from teleop.simcmd import ALL
@@ -155,14 +155,32 @@ def realtime_factor(
     return {"duration_s": duration, "median_wall_s": w, "realtime_factor": duration / w}
 
 
+def lanes_factor(cfg: Config, controller: str, duration: float, repeats: int) -> dict[str, float]:
+    """LANES runs in one ``simulate_lanes`` loop (the sweep's path): simulated seconds per wall
+    second over all of them, and the per-side step that works out to (median of repeats)."""
+    c = replace(cfg, sim=replace(cfg.sim, duration=duration))
+    simulate_lanes(replace(c, sim=replace(c.sim, duration=0.01)), controller, [0])
+    walls = []
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        simulate_lanes(c, controller, list(range(1 + i * LANES, 1 + (i + 1) * LANES)))
+        walls.append(time.perf_counter() - t0)
+    w = statistics.median(walls)
+    steps = LANES * 2 * round(duration / cfg.sim.dt)
+    return {"duration_s": duration, "runs": LANES, "median_wall_s": w, "realtime_factor": LANES * duration / w,
+            "per_side_step_us": w / steps * 1e6}  # fmt: skip
+
+
 def sweep_throughput(cfg: Config, runs: int = 60, duration: float = 20.0, naive: bool = False) -> dict[str, float]:
-    """Simulated seconds per wall second of the sweep runner (anfis-dob, pid, rbf; every core),
-    or of the naive pair (``naive``) on the same pool; workers are started before the clock."""
+    """Simulated seconds per wall second of the sweep runner (anfis-dob, pid, rbf, each cell's
+    seeds in batches of LANES as ``teleop sweep`` sends them; every core), or of the naive pair
+    (``naive``) on the same pool; workers are started before the clock."""
     from common.grid import Run
-    from teleop.sweep import run_one
+    from teleop.sweep import batches, run_batch
 
     c = replace(cfg, sim=replace(cfg.sim, duration=duration))
     todo = [Run(ALL_SWEPT[i % 3], (), i + 1) for i in range(runs)]
+    work = batches(sorted(todo, key=lambda r: ALL_SWEPT.index(r.controller)), LANES)
     cores = os.cpu_count() or 1
     with ProcessPoolExecutor(max_workers=cores) as pool:
         list(pool.map(time.sleep, [0.01] * cores))
@@ -170,7 +188,7 @@ def sweep_throughput(cfg: Config, runs: int = 60, duration: float = 20.0, naive:
         if naive:
             list(pool.map(_naive_run, [c] * runs, [r.controller for r in todo], [r.seed for r in todo]))
         else:
-            list(pool.map(run_one, [c] * runs, [[]] * runs, todo, chunksize=max(1, runs // (4 * cores))))
+            list(pool.map(run_batch, [c] * len(work), [[]] * len(work), work))
         wall = time.perf_counter() - t0
     rate = runs * duration / wall
     return {"runs": runs, "duration_s": duration, "wall_s": wall, "sim_s_per_s": rate,
@@ -212,6 +230,7 @@ def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, 
         "step_cost": {c: _step_costs(cfg, c, steps) for c in ALL},
         "offline": {
             "compiled": realtime_factor(cfg, "anfis-dob", duration, repeats),
+            "lanes": lanes_factor(cfg, "anfis-dob", duration, repeats),
             "stepwise": realtime_factor(cfg, "anfis-dob", min(duration, 5.0), 1, simulate_stepwise),
             "naive": realtime_factor(cfg, "anfis-dob", min(duration, 5.0), 1, _naive_run),
         },
@@ -236,8 +255,10 @@ def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, 
             cells = " ".join(f"{v['median_us']:>7.2f} /{v['p99_us']:>6.1f}" for v in (k, p, n))
             print(f"{c:<10} {side:<7} {cells} {n['median_us'] / k['median_us']:>12.0f}x")
     for name, o in doc["offline"].items():
-        print(f"offline anfis-dob, {name:<8}: {o['duration_s']:g} s simulated in {o['median_wall_s']:.3f} s wall: "
-              f"{o['realtime_factor']:.1f}x real time")  # fmt: skip
+        runs = f"{o['runs']} runs of " if "runs" in o else ""
+        per = f" ({o['per_side_step_us']:.2f} us per side-step)" if "per_side_step_us" in o else ""
+        print(f"offline anfis-dob, {name:<8}: {runs}{o['duration_s']:g} s simulated in {o['median_wall_s']:.3f} s "
+              f"wall: {o['realtime_factor']:.1f}x real time{per}")  # fmt: skip
     for name, w in doc["sweep"].items():
         print(
             f"sweep, {name:<8}: {w['runs']} runs of {w['duration_s']:g} s on {w['cores']} cores in "

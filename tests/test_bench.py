@@ -20,8 +20,9 @@ def test_bench_json_has_every_figure() -> None:
     for path in ("kernel", "process", "naive"):
         for side in ("master", "slave"):
             assert doc["step_cost"]["pid"][path][side]["median_us"] > 0, (path, side)
-    for run in ("compiled", "stepwise", "naive"):
+    for run in ("compiled", "lanes", "stepwise", "naive"):
         assert doc["offline"][run]["realtime_factor"] > 0, run
+    assert doc["offline"]["lanes"]["per_side_step_us"] > 0
     for run in ("compiled", "naive"):
         assert doc["sweep"][run]["sim_s_per_s"] > 0 and doc["sweep"][run]["cores"] >= 1, run
     for role in ("master", "slave"):
