@@ -33,10 +33,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
+
+if TYPE_CHECKING:  # scipy.stats is imported only where a law is evaluated: ~2 s of a process's start-up
+    from scipy import stats
 
 DELAY_MODELS = ("normal", "constant", "uniform", "truncnormal", "pareto", "paretonormal", "ou", "trace")
 LOSS_MODELS = ("bernoulli", "gilbert_elliott")
@@ -113,6 +116,8 @@ class DelayParams:
 
 @lru_cache(maxsize=64)
 def _distribution(d: DelayParams) -> stats.rv_continuous | None:
+    from scipy import stats
+
     if d.correlation > 0.0:
         return None
     if d.model == "normal" and d.std > 0.0:

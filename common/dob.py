@@ -8,7 +8,8 @@ dp/dt = tau + J^T f_ext + C_hat^T dq - G_hat + d, so the lumped disturbance
 
 per joint, with Q1(s) = 1/((0.005 s + 1)(0.001 s + 1)) on joint 1 and
 Q2(s) = 1/((0.003 s + 1)(0.002 s + 1)) on joint 2. Q is discretized with
-``scipy.signal.cont2discrete`` (Tustin by default) and sQ is realized as
+``scipy.signal.cont2discrete``'s algorithm (``common.discrete``; Tustin by default) and sQ is
+realized as
 Q * (1 - z^-1)/dt, i.e. Q applied to the momentum's backward difference,
 which is exactly the mean of dp/dt over the last period. The held input over
 that period is the applied tau + J^T f_ext; the state-dependent terms are
@@ -22,12 +23,10 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-from scipy.signal import cont2discrete
 
 from common.arm import ArmTerms, Mat2, Vec2, transpose_times
+from common.discrete import METHODS, tf_discretize
 from common.jit import kernel
-
-METHODS = ("bilinear", "zoh", "foh", "backward_diff", "euler")
 
 
 @dataclass(frozen=True)
@@ -57,7 +56,7 @@ class BiquadK(NamedTuple):
 def biquad_params(taus: tuple[float, float], dt: float, method: str) -> BiquadK:
     """Discretize 1/((ta s + 1)(tb s + 1)) at ``dt`` [s]: unit DC gain (cached)."""
     ta, tb = taus
-    num, den, _ = cont2discrete(([1.0], [ta * tb, ta + tb, 1.0]), dt, method=method)
+    num, den = tf_discretize([1.0], [ta * tb, ta + tb, 1.0], dt, method)
     b = [float(v) for v in num.ravel()][-3:]
     b = [0.0] * (3 - len(b)) + b
     a = [float(v) for v in den.ravel()]

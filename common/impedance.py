@@ -2,7 +2,7 @@
 
 H, B, K are diagonal, so each task axis is an independent 2nd-order system.
 ``IdealResponse`` integrates it exactly under a zero-order-held force (the
-discretization comes from ``scipy.signal.cont2discrete``): the controllers use
+discretization is ``scipy.signal.cont2discrete``'s ZOH, ``common.discrete``): the controllers use
 it as their reference (PID baseline) and the metrics use it to define the
 impedance error, so both mean the same thing by "the ideal response".
 """
@@ -14,9 +14,9 @@ from functools import cached_property, lru_cache
 from typing import NamedTuple
 
 import numpy as np
-from scipy.signal import cont2discrete
 
 from common.arm import Mat2, Vec2
+from common.discrete import ss_discretize
 from common.jit import kernel
 
 
@@ -76,13 +76,13 @@ class IdealK(NamedTuple):
 
 @lru_cache(maxsize=64)
 def ideal_coefficients(params: ImpedanceParams, dt: float) -> IdealK:
-    """Discretize each axis of the target impedance (``scipy.signal.cont2discrete``, ZOH);
+    """Discretize each axis of the target impedance (ZOH, ``common.discrete``);
     cached, since every run of a sweep asks for the same few."""
     out: list[tuple[float, ...]] = []
     for i in range(2):
         a = np.array([[0.0, 1.0], [-params.K[i] / params.H[i], -params.B[i] / params.H[i]]])
         b = np.array([[0.0], [1.0 / params.H[i]]])
-        ad, bd, *_ = cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), dt, method="zoh")
+        ad, bd, *_ = ss_discretize(a, b, np.eye(2), np.zeros((2, 1)), dt, "zoh")
         out.append((float(ad[0, 0]), float(ad[0, 1]), float(ad[1, 0]), float(ad[1, 1])))
         out.append((float(bd[0, 0]), float(bd[1, 0])))
     return IdealK(*out)  # type: ignore[arg-type]

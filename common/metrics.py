@@ -43,7 +43,6 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from common.channel import DelayParams
 from common.config import Config
@@ -96,6 +95,8 @@ def ks_sorted(ordered: np.ndarray, cdf: Callable[[np.ndarray], np.ndarray]) -> t
     """Two-sided one-sample Kolmogorov-Smirnov statistic and exact p-value of the sorted
     sample ``ordered`` (n,) against ``cdf``: ``scipy.stats.kstest``'s numbers (tested
     equal), without its second sort and checks (a sweep computes two per run)."""
+    from scipy import stats  # here: the channel process imports this module, and scipy.stats costs ~2 s
+
     n = len(ordered)
     f = cdf(ordered)
     d_plus = float(np.max(np.arange(1.0, n + 1.0) / n - f))

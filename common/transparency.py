@@ -31,7 +31,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.signal import windows
 
 BINS = 24  # log-spaced frequency bins between the chirp's end frequencies
 
@@ -45,6 +44,8 @@ def impedance(force: np.ndarray, velocity: np.ndarray, dt: float, f0: float, f1:
     k <= ``bins`` bins that hold an FFT line (a short record has none in the
     narrow lowest bins); Z is NaN in a bin without motion.
     """
+    from scipy.signal import windows  # here: scipy.signal imports scipy.stats, ~2 s at a process's start
+
     n = len(force)
     w = windows.tukey(n, 0.1)
     fv = np.fft.rfft((force - force.mean()) * w)

@@ -196,7 +196,8 @@ def sweep_throughput(cfg: Config, runs: int = 60, duration: float = 20.0, naive:
 
 
 def startup_s(role: str, dt: float) -> float | None:
-    """Seconds from spawning a side process to its first tick (origin = spawn time)."""
+    """Seconds from spawning a side process to its first tick (origin = spawn time); None
+    when it did not tick within the 8 s it was given."""
     import subprocess
     import sys
     import tempfile
@@ -207,7 +208,7 @@ def startup_s(role: str, dt: float) -> float | None:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.time()
         argv = [sys.executable, "-m", role, "--mode", "peer", "--no-multicast-scouting", "--no-rerun",
-                "--t0", repr(t0), "--duration", "4", "--out", tmp]  # fmt: skip
+                "--t0", repr(t0), "--duration", "8", "--out", tmp]  # fmt: skip
         r = subprocess.run(argv, capture_output=True, timeout=60)
         path = trace_path(Path(tmp), role, "ticks")
         if r.returncode != 0 or not path.exists():

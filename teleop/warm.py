@@ -15,12 +15,13 @@ from common.codec import encode
 from common.config import Config
 from common.controller import CONTROLLERS
 from common.lockstep import make_sides, simulate
-from common.metrics import compute
 from common.side import Side
 
 
 def warm(cfg: Config | None = None) -> float:
     """Run every compiled path once on ``cfg`` (default config); the wall time [s]."""
+    from common.metrics import compute  # here: the processes import this module for prime()
+
     t0 = time.perf_counter()
     c = cfg or Config()
     short = replace(c, sim=replace(c.sim, duration=10 * c.sim.dt))
