@@ -6,9 +6,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from common import config as config_mod
-from common.config import ConfigError
-
 CONTROLLER_CHOICES = ("anfis-dob", "anfis", "dob", "rbf", "pid", "nominal", "all")
 
 
@@ -174,6 +171,17 @@ def main(argv: list[str] | None = None) -> int:
         from channel.process import main as channel_main
 
         return channel_main(argv[1:])
+    if argv and argv[0] == "link":
+        # A soak script's call into a live run, whose real-time processes leave this one a
+        # fraction of the CPU: its own parser only (no config, numba or Rerun to import).
+        from teleop import linkcmd
+
+        parser = argparse.ArgumentParser(prog="teleop")
+        linkcmd.add_parser(parser.add_subparsers(dest="command", required=True, metavar="COMMAND"))
+        return linkcmd.main(parser.parse_args(argv))
+    from common import config as config_mod
+    from common.config import ConfigError
+
     args = build_parser().parse_args(argv)
     try:
         if args.command == "config":
@@ -216,10 +224,6 @@ def main(argv: list[str] | None = None) -> int:
         from teleop import secure
 
         return secure.main(args)
-    if args.command == "link":
-        from teleop import linkcmd
-
-        return linkcmd.main(args)
     if args.command == "router":
         from teleop import router
 

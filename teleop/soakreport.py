@@ -91,7 +91,11 @@ def _side_row(sides: Sides, role: str, slot: Slot, dt: float) -> dict[str, Any]:
         s = tr["safe"][m] > 0.5
         trips += int(np.sum(s[1:] & ~s[:-1]) + (1 if s[0] else 0))
         safe_end = bool(s[-1])
-        skipped += int(np.sum(np.maximum(np.diff(tr["k"][m]) - 1, 0)))
+        # every due tick of the window while the instance lived, less those it ran: also a gap
+        # that straddles the window's edge (a diff inside the window alone misses its part)
+        k = tr["k"]
+        alive = np.arange(int(k[0]), int(k[-1]) + 1) * dt
+        skipped += int(np.sum((alive >= slot.t0) & (alive < slot.t1))) - int(np.sum(m))
     return {
         "ticks": len(late),
         "ticks_due": round((slot.t1 - slot.t0) / dt),

@@ -16,6 +16,7 @@ import pytest
 
 from teleop.runner import free_port, wait_port
 from teleop.sideproc import load_side_trace
+from teleop.tracefile import read_trace, trace_path
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -90,7 +91,12 @@ def test_channel_and_slave_killed_and_restarted_mid_run(tmp_path: Path) -> None:
     # the restarted slave joined late, on the same time base, and was accepted by the master
     assert any("joined late" in e for e in _events(slave))
     assert 3000 < slave["ticks"] < 12_000 and slave["packets"]["accepted"] > 300
-    assert master["packets"]["accepted"] > 1500
+    # and the master took the restarted slave's packets: it received them (sequence numbers from its
+    # first tick on) and its watchdog recovered on them
+    first = int(read_trace(trace_path(b, "slave", "ticks"))["k"][0])
+    seq = np.asarray(read_trace(trace_path(a, "master", "rx"))["seq"])
+    assert np.sum(seq >= first) > 0.8 * slave["ticks"]
+    assert any("watchdog recovered" in e["text"] and e["t"] > first * 1e-3 for e in master["events"])
 
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")  # a killed writer cannot write one

@@ -51,7 +51,10 @@ def test_every_packet_is_accounted_for_across_kills(default_soak) -> None:
     for d in ("m2s", "s2m"):
         lg = doc["ledger"][d]
         assert lg["unaccounted"] == 0, lg
-        assert lg["published"] > 50_000 and lg["arrived"] > 0.8 * lg["published"]
+        # outside the faults (whose length is the restarts' start-up: checked below), the channel's
+        # own losses are the loss phase's ~20 % of 6 s and a few corrupted and late packets
+        outside = lg["published"] - sum(lg["lost_in_fault"].values())
+        assert lg["published"] > 50_000 and lg["arrived"] > 0.9 * outside, lg
         assert lg["dropped"].get("loss", 0) > 500  # the loss phase's bursts
         assert lg["corrupted"] > 50  # the impairment phase's bit flips, caught by the checksum
         assert lg["lost_in_fault"].get("channel killed", 0) > 1000  # ~3 s without a network
