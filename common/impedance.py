@@ -137,6 +137,7 @@ def ideal_error_trajectory(
     p = np.ones(n, dtype=np.int64) if periods is None else np.asarray(periods, dtype=np.int64)
     e = (float(e0[0]), float(e0[1]))
     de = (float(de0[0]), float(de0[1]))
-    out = np.empty((n, 2))
-    _trajectory(ideal_coefficients(params, dt), e, de, np.ascontiguousarray(f, dtype=float).reshape(n, 2), p, out)
+    f = np.asarray(f, dtype=float).reshape(n, 2)
+    out = np.empty((n, 2), order="F" if f.flags.f_contiguous or not f.flags.c_contiguous else "C")  # f's layout
+    _trajectory(ideal_coefficients(params, dt), e, de, f, p, out)
     return out

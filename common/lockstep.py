@@ -181,7 +181,7 @@ LANES = 8  # runs advanced together by ``simulate_lanes``: one 8-wide SIMD vecto
 
 class Lanes(NamedTuple):
     """The buffers of LANES runs of one config, each run's on the first axis: the sides' logs
-    (B, LOG_WIDTH, N), references (B, N, 8), sent states (B, N, HISTORY) and receivers
+    (B, LOG_WIDTH, N), references (B, 8, N), sent states (B, N, HISTORY) and receivers
     (B, RX_STATE); the sides' state vectors (B, SIDE_STATE); which runs still go (B,), each
     run's next delivery to the master and to the slave (B, 2), its end (B, 3: ticks run,
     divergence code, 0 = master / 1 = slave), and scratch for the plants (4, B), (2, B)."""
@@ -217,9 +217,9 @@ def _tick(km: SideK, ks: SideK, sm: SideState, ss: SideState, m2s: Plan, s2m: Pl
     os_ = side_control(ks, ss, t, has, r, r_t, at, L.log_s[b, :, k])
     _store(hm, k, t, om)
     _store(hs, k, t, os_)
-    ref = L.refs[b, k]
-    ref[0], ref[1], ref[2], ref[3] = om.xd[0], om.xd[1], om.dxd[0], om.dxd[1]
-    ref[4], ref[5], ref[6], ref[7] = os_.xd[0], os_.xd[1], os_.dxd[0], os_.dxd[1]
+    ref = L.refs[b]
+    ref[0, k], ref[1, k], ref[2, k], ref[3, k] = om.xd[0], om.xd[1], om.dxd[0], om.dxd[1]
+    ref[4, k], ref[5, k], ref[6, k], ref[7, k] = os_.xd[0], os_.xd[1], os_.dxd[0], os_.dxd[1]
 
 
 @kernel
@@ -252,11 +252,11 @@ def _run(
         for b in range(LANES):
             if not L.live[b]:
                 continue
-            ref = L.refs[b, k]
-            code = divergence_code(L.s_m[b, Y : Y + 4], _x(L.log_m[b], k), (ref[0], ref[1]), vmax, emax)
+            ref = L.refs[b]
+            code = divergence_code(L.s_m[b, Y : Y + 4], _x(L.log_m[b], k), (ref[0, k], ref[1, k]), vmax, emax)
             who = 0
             if code == 0:
-                code = divergence_code(L.s_s[b, Y : Y + 4], _x(L.log_s[b], k), (ref[4], ref[5]), vmax, emax)
+                code = divergence_code(L.s_s[b, Y : Y + 4], _x(L.log_s[b], k), (ref[4, k], ref[5, k]), vmax, emax)
                 who = 1
             if code != 0:
                 L.live[b] = False
@@ -302,7 +302,9 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
         rng_m2s, rng_s2m = channel_rngs(seed)
         plans.append((plan(cfg.channel.m2s, rng_m2s, n, dt, delay_trace(cfg.channel.m2s)),
                       plan(cfg.channel.s2m, rng_s2m, n, dt, delay_trace(cfg.channel.s2m))))  # fmt: skip
-    # Column-major per run (one contiguous row per logged value): the metrics read whole columns.
+    # Column-major per run (one contiguous row per logged value), the references too: the metrics
+    # read whole columns, and numpy is slow on (N, 2) operands of mixed layouts (measured: 680 us
+    # for x - x_d of 20,000 ticks, 12x one layout's).
     # Not zeroed: the loop writes every column of tick k before anything reads it, and the
     # results keep only the ticks that ran.
     log_m, log_s = np.empty((nl, LOG_WIDTH, n)), np.empty((nl, LOG_WIDTH, n))
@@ -312,7 +314,7 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
     masters = [m for m, _ in sides] + [sides[0][0]] * pad
     slaves = [s for _, s in sides] + [sides[0][1]] * pad
     s_m, s_s = np.stack([m.st.s for m in masters]), np.stack([s.st.s for s in slaves])
-    L = Lanes(log_m, log_s, np.empty((nl, n, 8)), np.empty((nl, n, HISTORY)), np.empty((nl, n, HISTORY)),
+    L = Lanes(log_m, log_s, np.empty((nl, 8, n)), np.empty((nl, n, HISTORY)), np.empty((nl, n, HISTORY)),
               np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s,
               np.array([True] * nl + [False] * pad), np.zeros((LANES, 2), dtype=np.int64), np.zeros((LANES, 3)),
               np.empty((4, LANES)), np.empty((2, LANES)))  # fmt: skip
@@ -336,10 +338,10 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
             controller=controller,
             seed=seed,
             t=np.arange(steps) * dt,
-            xd=refs[b, :steps, 0:2].copy(),
-            dxd=refs[b, :steps, 2:4].copy(),
-            master=split_columns(log_m[b, :, :steps].T, refs[b, :steps, 0:4]),
-            slave=split_columns(log_s[b, :, :steps].T, refs[b, :steps, 4:8]),
+            xd=refs[b, 0:2, :steps].T.copy(order="K"),
+            dxd=refs[b, 2:4, :steps].T.copy(order="K"),
+            master=split_columns(log_m[b, :, :steps].T, refs[b, 0:4, :steps].T),
+            slave=split_columns(log_s[b, :, :steps].T, refs[b, 4:8, :steps].T),
             delays_m2s=_delays(m2s, steps, dt),
             delays_s2m=_delays(s2m, steps, dt),
             channel={"m2s": _link_stats(m2s, steps, rx_s[b]), "s2m": _link_stats(s2m, steps, rx_m[b])},

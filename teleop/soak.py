@@ -140,16 +140,19 @@ class Hostile(threading.Thread):
 
     def run(self) -> None:
         tag, dt, i = run_tag(self.soak.run_id), self.soak.cfg.sim.dt, 0
-        next_t = time.monotonic()
+        start = time.monotonic()
         while not self.halt.is_set():
-            reason = REASONS[i % len(REASONS)]
-            t = self.soak.now()
-            if not (reason == "stale" and t <= STALE_S + 1.0):  # no packet that old exists yet
-                self.pub.put(craft(reason, self.rng, self.kind, tag, t, dt))
-                self.sent[reason] += 1
-            i += 1
-            next_t += self.period
-            self.halt.wait(max(0.0, next_t - time.monotonic()))
+            # Every packet due by now, in one burst: a thread that waits between packets it is
+            # late for hands the GIL over each time, and a starved supervisor then sent half its rate.
+            due = int((time.monotonic() - start) / self.period) + 1
+            while i < due and not self.halt.is_set():
+                reason = REASONS[i % len(REASONS)]
+                t = self.soak.now()
+                if not (reason == "stale" and t <= STALE_S + 1.0):  # no packet that old exists yet
+                    self.pub.put(craft(reason, self.rng, self.kind, tag, t, dt))
+                    self.sent[reason] += 1
+                i += 1
+            self.halt.wait(max(0.0, start + i * self.period - time.monotonic()))
         self.pub.undeclare()
 
 

@@ -42,7 +42,10 @@ def test_generated_files_are_private_and_complete(keys: Path) -> None:
 
 def test_strangers_cannot_drive_the_slave_while_the_secured_run_goes_on(keys: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "teleop", "run", "--secure", str(keys), "--duration", "10",
+    other = tmp_path / "other"
+    generate(other, [])  # before the run: on a slow host its keys took seconds of the run's time
+    # 20 s: on a 2-core host the run's real-time processes leave this one a fraction of the CPU
+    proc = subprocess.Popen([sys.executable, "-m", "teleop", "run", "--secure", str(keys), "--duration", "20",
                              "--rerun", "off", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
@@ -56,8 +59,6 @@ def test_strangers_cannot_drive_the_slave_while_the_secured_run_goes_on(keys: Pa
                 _client(endpoint, {"transport": {"link": {"tls": {"root_ca_certificate": str(keys / "ca.pem")}}}})
             )
         # 2. a certificate from another CA: refused as well
-        other = tmp_path / "other"
-        generate(other, [])
         with pytest.raises(zenoh.ZError):
             zenoh.open(_client(endpoint, file=other / "master.json5"))
         # 3. a valid identity (the operator) that is not allowed to put: its commands never arrive
@@ -72,7 +73,8 @@ def test_strangers_cannot_drive_the_slave_while_the_secured_run_goes_on(keys: Pa
                 pub.put(fake)
                 raw.put(fake)
                 time.sleep(0.002)
-            replies = list(s.get(f"teleop/{run}/origin", timeout=2.0))  # observing is allowed
+            assert proc.poll() is None, "the run ended before the stranger was done"
+            replies = list(s.get(f"teleop/{run}/origin", timeout=5.0))  # observing is allowed
             assert any(r.ok is not None for r in replies)
         finally:
             s.close()
