@@ -146,7 +146,9 @@ def test_a_killed_side_loses_at_most_the_last_batch_of_its_recording(tmp_path: P
     lost_trace = (killed_at - t0) - k_last * 1e-3
     print(f"killed side lost the last {lost_trace * 1e3:.0f} ms of its trace file")
     assert 0.0 <= lost_trace < 0.3, lost_trace  # one batch of 200 ticks, plus the kill's own latency
-    assert trace["k"][0] == 0 and np.diff(trace["k"]).max() < 50 and len(trace["rx_seq"]) > 2000
+    # from the start (within 10 ms, as the recording: the overrun policy skips a late first tick
+    # as it skips any; seen once here, k = 1), with no hole
+    assert trace["k"][0] < 10 and np.diff(trace["k"]).max() < 50 and len(trace["rx_seq"]) > 2000, trace["k"][:3]
     status = json.loads((tmp_path / "slave.status.json").read_text())
     assert k_last - 1100 <= status["ticks"] <= k_last + 1 and status["published"] == status["ticks"] + 1  # mid-tick
     assert not (tmp_path / "slave.json").exists()  # a SIGKILL writes no final stats: the checkpoint is all
