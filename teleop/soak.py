@@ -327,6 +327,9 @@ class Soak:
 def main(cfg: Config, args: argparse.Namespace) -> int:
     from teleop import soakreport
 
+    # Each hostile put releases the GIL; with CPython's 5 ms switch interval, taking it back
+    # from the supervisor's busy threads capped an injector at ~100 packets/s on a starved host.
+    sys.setswitchinterval(2e-4)
     if args.rejudge is not None:
         try:
             return soakreport.rejudge(args.rejudge, args.profile)
