@@ -135,6 +135,7 @@ class Hostile(threading.Thread):
         self.kind = KIND_MASTER if target == "slave" else KIND_SLAVE
         self.soak, self.target, self.period, self.rng = soak, target, 1.0 / rate_hz, rng
         self.sent: dict[str, int] = dict.fromkeys(REASONS, 0)
+        self.held = 0  # packets not sent because the target was not up (none of them could be received)
         self.halt = threading.Event()
         self.t_start = 0.0
 
@@ -145,6 +146,9 @@ class Hostile(threading.Thread):
             # Every packet due by now, in one burst: a thread that waits between packets it is
             # late for hands the GIL over each time, and a starved supervisor then sent half its rate.
             due = int((time.monotonic() - start) / self.period) + 1
+            if not self.soak.is_up(self.target):  # a restart still starting: nobody would receive them
+                self.held += due - i
+                i = due
             while i < due and not self.halt.is_set():
                 reason = REASONS[i % len(REASONS)]
                 t = self.soak.now()
@@ -249,8 +253,9 @@ class Soak:
                     h.halt.set()
                     h.join(timeout=5)
                     self.hostile_sent.append({"slot": a.slot, "target": h.target, "sent": dict(h.sent),
-                                              "t": [h.t_start, self.now()]})  # fmt: skip
-                    self.note(f"hostile packets at the {a.target} stopped: {sum(h.sent.values())} sent")
+                                              "held": h.held, "t": [h.t_start, self.now()]})  # fmt: skip
+                    held = f", {h.held} held back while the {h.target} was not up" if h.held else ""
+                    self.note(f"hostile packets at the {a.target} stopped: {sum(h.sent.values())} sent{held}")
 
     def send_link(self, session: Any, quiet: bool = False) -> bool:
         """Give the channel the current phase's link; False if no channel answered."""
@@ -277,7 +282,7 @@ class Soak:
             t = self.now()
             while pending and pending[0].t <= t:
                 self.do(pending.pop(0), session)
-            if self.link_resend and self._channel_back():
+            if self.link_resend and self.is_up("channel"):
                 self.link_resend = not self.send_link(session)
                 if not self.link_resend:
                     self.note("link of the current phase re-sent to the restarted channel")
@@ -317,10 +322,11 @@ class Soak:
                 "hostile_sent": self.hostile_sent,
                 "machine": self.machine, "events": self.events}  # fmt: skip
 
-    def _channel_back(self) -> bool:
-        inst = self.current["channel"]
+    def is_up(self, name: str) -> bool:
+        """Whether the current instance of ``name`` runs and has published a status since it started."""
+        inst = self.current[name]
         with self.status_lock:
-            st = self.status.get("channel")
+            st = self.status.get(name)
         return st is not None and st["_seen"] - self.t0 > inst.started_t and inst.child.proc.poll() is None
 
 
@@ -433,7 +439,7 @@ def _run(soak: Soak, slots: list[Slot], actions: list[Action]) -> bool:
                         h.halt.set()
                         h.join(timeout=5)
                         soak.hostile_sent.append({"slot": -1, "target": h.target, "sent": dict(h.sent),
-                                                  "t": [h.t_start, soak.now()]})  # fmt: skip
+                                                  "held": h.held, "t": [h.t_start, soak.now()]})  # fmt: skip
             sub.undeclare()
     finally:
         runner._stop_all([i.child for i in soak.current.values()])

@@ -391,7 +391,8 @@ def _hostile(soak: Soak) -> dict[str, Any]:
             for r, n in rej.items():
                 rejected[r] = rejected.get(r, 0) + n
         rows = {r: {"sent": sent[r], "rejected": rejected.get(r, 0)} for r in REASONS}
-        out[target] = {"per_reason": rows, "from_final_stats": final}
+        held = sum(h.get("held", 0) for h in soak.hostile_sent if h["target"] == target)
+        out[target] = {"per_reason": rows, "from_final_stats": final, "held_while_down": held}
         for r, x in rows.items():
             short = x["rejected"] < x["sent"] if r in NATURAL else x["rejected"] != x["sent"]
             if short and final:

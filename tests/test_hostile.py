@@ -104,12 +104,17 @@ def test_targeted_bad_packets_are_rejected_by_reason(live: LiveRun) -> None:
     t = live.wait_for_status(0.0)
     now = live.status["t"]
     good = encode(_msg(live.tag, round(now / 1e-3), now))
+    # The receiver looks at a payload only if the packet is its newest (an older one is rejected
+    # as stale unread), and the status's ``t`` may lag: the NaN packet is sent 0.5 s ahead,
+    # inside the receiver's 1 s max_ahead, so that it is the newest one on any host.
+    ahead = now + 0.5
+    fresh = encode(_msg(live.tag, round(ahead / 1e-3), ahead))
     bad = {
         "truncated": good[:50],
         "oversized": good + b"\x00" * 10,
         "bad_version": _recrc(good[:2] + b"\x09" + good[3:]),
         "bad_checksum": good[:-1] + bytes([good[-1] ^ 0xFF]),
-        "non_finite": _recrc(good[:24] + struct.pack("<d", float("nan")) + good[32:]),
+        "non_finite": _recrc(fresh[:24] + struct.pack("<d", float("nan")) + fresh[32:]),
         "foreign_run": encode(_msg(run_tag("someone-else"), round(now / 1e-3), now)),
         "wrong_kind": encode(_msg(live.tag, round(now / 1e-3), now, kind=KIND_SLAVE)),
         "bad_seq": encode(_msg(live.tag, 2**40, now)),
