@@ -33,7 +33,7 @@ import numpy as np
 import zenoh
 
 from channel.scheduler import ReleaseLoop
-from common.channel import LinkParams
+from common.channel import LinkParams, special
 from common.config import ConfigError, load, to_dict, update_link
 from common.ledger import CAUSES
 from common.linkmodel import LinkModel
@@ -118,6 +118,7 @@ class ChannelProcess:
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
         self.cfg = load(args.config)
+        special()  # loaded now: a link changed mid-run to a law that needs it must not stall the release loop
         self.run_id = topics.check_run_id(args.run_id)
         rng_m2s, rng_s2m = channel_rngs(args.seed)
         self.io = IOThread()
@@ -373,8 +374,8 @@ def _changed(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> dict
 
 def load_channel_trace(out: Path) -> dict[str, np.ndarray]:
     """The channel's fates of delivered (original, not duplicate) packets as arrays, per
-    direction: ``<dir>_seq``, ``<dir>_arrival`` [s], ``<dir>_delay`` [s]; and every
-    packet's ``<dir>_cause`` with ``<dir>_all_seq`` (index into ``CAUSES``)."""
+    direction: ``<dir>_seq``, ``<dir>_arrival`` [s], ``<dir>_delay`` [s]. Every packet's
+    cause (an index into ``common.ledger.CAUSES``) is in the raw trace, ``read_trace``."""
     arrays: dict[str, np.ndarray] = {}
     for d in DIRECTIONS:
         f = read_trace(trace_path(out, "channel", d))

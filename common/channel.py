@@ -33,13 +33,23 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from types import ModuleType
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from scipy import special
 
 if TYPE_CHECKING:  # scipy.stats is imported only where a law is evaluated: ~2 s of a process's start-up
     from scipy import stats
+
+
+@lru_cache(maxsize=1)
+def special() -> ModuleType:
+    """``scipy.special``, imported on first use: ~0.3 s of start-up that a side process, which
+    draws no delays, does not pay (the channel process loads it before its loop)."""
+    from scipy import special as sp
+
+    return sp
+
 
 DELAY_MODELS = ("normal", "constant", "uniform", "truncnormal", "pareto", "paretonormal", "ou", "trace")
 LOSS_MODELS = ("bernoulli", "gilbert_elliott")
@@ -182,10 +192,11 @@ def draw_delay(p: DelayParams, rng: np.random.Generator) -> float:
         return float(rng.uniform(p.low, p.high))
     if p.model == "truncnormal":
         # by inverting the CDF between the bounds: no rejection loop
-        lo = special.ndtr((p.low - p.mean) / p.std)
-        hi = special.ndtr((p.high - p.mean) / p.std)
+        sp = special()
+        lo = sp.ndtr((p.low - p.mean) / p.std)
+        hi = sp.ndtr((p.high - p.mean) / p.std)
         u = lo + (hi - lo) * float(rng.random())
-        return min(p.high, max(p.low, p.mean + p.std * float(special.ndtri(u))))
+        return min(p.high, max(p.low, p.mean + p.std * float(sp.ndtri(u))))
     if p.model == "pareto":
         return max(0.0, p.mean + p.std * standard_pareto(float(rng.random()), p.pareto_shape))
     if p.model == "paretonormal":

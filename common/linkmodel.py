@@ -21,9 +21,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from scipy import special
 
-from common.channel import DelayParams, LinkParams, draw_delay, standard_pareto
+from common.channel import DelayParams, LinkParams, draw_delay, special, standard_pareto
 
 
 class Delivery(NamedTuple):
@@ -93,17 +92,17 @@ class LinkModel:
             return draw_delay(p, rng)
         u = self._uniform(rng, 0)
         if p.model == "normal":
-            return abs(p.mean + p.std * float(special.ndtri(u)))
+            return abs(p.mean + p.std * float(special().ndtri(u)))
         if p.model == "constant":
             return p.mean
         if p.model == "uniform":
             return p.low + (p.high - p.low) * u
         if p.model == "truncnormal":
-            lo, hi = special.ndtr((p.low - p.mean) / p.std), special.ndtr((p.high - p.mean) / p.std)
-            return min(p.high, max(p.low, p.mean + p.std * float(special.ndtri(lo + (hi - lo) * u))))
+            lo, hi = special().ndtr((p.low - p.mean) / p.std), special().ndtr((p.high - p.mean) / p.std)
+            return min(p.high, max(p.low, p.mean + p.std * float(special().ndtri(lo + (hi - lo) * u))))
         if p.model == "pareto":
             return max(0.0, p.mean + p.std * standard_pareto(u, p.pareto_shape))
-        z = 0.25 * float(special.ndtri(u)) + 0.75 * standard_pareto(self._uniform(rng, 1), p.pareto_shape)
+        z = 0.25 * float(special().ndtri(u)) + 0.75 * standard_pareto(self._uniform(rng, 1), p.pareto_shape)
         return max(0.0, p.mean + p.std * z / math.sqrt(0.25**2 + 0.75**2))
 
     def _ou_delay(self, now: float, rng: np.random.Generator) -> float:

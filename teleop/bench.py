@@ -195,9 +195,10 @@ def sweep_throughput(cfg: Config, runs: int = 60, duration: float = 20.0, naive:
             "sim_s_per_s_per_core": rate / cores, "cores": cores}  # fmt: skip
 
 
-def startup_s(role: str, dt: float) -> float | None:
+def startup_s(role: str, dt: float, rerun: bool = False) -> float | None:
     """Seconds from spawning a side process to its first tick (origin = spawn time); None
-    when it did not tick within the 8 s it was given."""
+    when it did not tick within the 8 s it was given. ``rerun``: with its .rrd tee file
+    (Rerun imported and a sink opened), as in ``teleop run``; else ``--no-rerun``."""
     import subprocess
     import sys
     import tempfile
@@ -207,14 +208,26 @@ def startup_s(role: str, dt: float) -> float | None:
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.time()
-        argv = [sys.executable, "-m", role, "--mode", "peer", "--no-multicast-scouting", "--no-rerun",
-                "--t0", repr(t0), "--duration", "8", "--out", tmp]  # fmt: skip
+        argv = [sys.executable, "-m", role, "--mode", "peer", "--no-multicast-scouting",
+                *(() if rerun else ("--no-rerun",)), "--t0", repr(t0), "--duration", "8", "--out", tmp]  # fmt: skip
         r = subprocess.run(argv, capture_output=True, timeout=60)
         path = trace_path(Path(tmp), role, "ticks")
         if r.returncode != 0 or not path.exists():
             return None
         k = read_trace(path)["k"]
         return float(k[0]) * dt if len(k) else None
+
+
+def _startup(role: str, dt: float, repeats: int = 3) -> dict[str, float | None]:
+    """The first spawn (``cold``), then the median of ``repeats`` spawns without and with Rerun."""
+
+    def median(xs: list[float | None]) -> float | None:
+        return None if None in xs else float(np.median(xs))
+
+    cold = startup_s(role, dt)
+    warm = [startup_s(role, dt) for _ in range(repeats)]
+    rerun = [startup_s(role, dt, rerun=True) for _ in range(repeats)]
+    return {"cold": cold, "warm": median(warm), "warm_rerun": median(rerun), "repeats": repeats}
 
 
 def _step_costs(cfg: Config, c: str, steps: int) -> dict[str, Any]:
@@ -239,9 +252,7 @@ def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, 
             "compiled": sweep_throughput(cfg, sweep_runs, duration),
             "naive": sweep_throughput(cfg, max(2, os.cpu_count() or 1), min(duration, 2.0), naive=True),
         },
-        "startup_s": {
-            r: {"cold": startup_s(r, cfg.sim.dt), "warm": startup_s(r, cfg.sim.dt)} for r in ("master", "slave")
-        },
+        "startup_s": {r: _startup(r, cfg.sim.dt) for r in ("master", "slave")},
     }
     if as_json:
         print(json.dumps(doc, indent=2))
@@ -268,5 +279,6 @@ def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, 
         )
     for role, v in doc["startup_s"].items():
         f = lambda x: "failed" if x is None else f"{x:.2f} s"  # noqa: E731
-        print(f"start-up to the first tick, {role}: cold {f(v['cold'])}, warm {f(v['warm'])}")
+        print(f"start-up to the first tick, {role}: cold {f(v['cold'])}, warm {f(v['warm'])} (median of "
+              f"{v['repeats']}; {f(v['warm_rerun'])} with its .rrd tee)")  # fmt: skip
     return 0

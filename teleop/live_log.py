@@ -12,7 +12,9 @@ without Rerun on this 2-core machine). All processes of a run share the applicat
 the run id as recording id, so they land in one recording; only the master
 sends the blueprint and the recording properties. Every process tees to its
 own .rrd file (``FileSink``, no footer, so memory stays flat on long runs) so
-that nothing is lost when the viewer is late or absent.
+that nothing is lost when the viewer is late or absent. Rerun itself is
+imported only by a log that has a sink: a ``--no-rerun`` process never loads
+it (0.6-1.0 s of start-up on a 2 GHz Xeon).
 """
 
 from __future__ import annotations
@@ -22,10 +24,12 @@ import threading
 from collections import defaultdict
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import rerun as rr
-import rerun.blueprint as rrb
+
+if TYPE_CHECKING:
+    import rerun.blueprint as rrb
 
 APP_ID = "teleop"
 TIMELINE = "sim_time"
@@ -57,15 +61,19 @@ class LiveLog:
         mode: str = "thread",
     ) -> None:
         self.name = name
-        self.rec = rr.RecordingStream(APP_ID, recording_id=run_id, send_properties=(name == "master"))
-        sinks: list = []
-        if file is not None:
-            file.parent.mkdir(parents=True, exist_ok=True)
-            sinks.append(rr.FileSink(str(file), write_footer=False))
-        if grpc_url:
-            sinks.append(rr.GrpcSink(grpc_url))
-        self.enabled = bool(sinks)
-        if sinks:
+        self.enabled = file is not None or bool(grpc_url)
+        self.rec: Any = None
+        if self.enabled:
+            import rerun as rr
+
+            self._rr = rr
+            self.rec = rr.RecordingStream(APP_ID, recording_id=run_id, send_properties=(name == "master"))
+            sinks: list = []
+            if file is not None:
+                file.parent.mkdir(parents=True, exist_ok=True)
+                sinks.append(rr.FileSink(str(file), write_footer=False))
+            if grpc_url:
+                sinks.append(rr.GrpcSink(grpc_url))
             self.rec.set_sinks(*sinks)
         self._tables: dict[str, Table] = {}
         self._q: queue.SimpleQueue = queue.SimpleQueue()
@@ -82,8 +90,9 @@ class LiveLog:
     def table(self, key: str, layout: Table) -> None:
         """Declare a table of scalar rows; its series names are logged once, statically."""
         self._tables[key] = layout
-        for entity, _, _, names in layout:
-            self.rec.log(entity, rr.SeriesLines(names=names), static=True)
+        if self.enabled:
+            for entity, _, _, names in layout:
+                self.rec.log(entity, self._rr.SeriesLines(names=names), static=True)
 
     def row(self, key: str, t: float, values: Sequence[float]) -> None:
         if self.enabled:
@@ -98,13 +107,16 @@ class LiveLog:
         if self.enabled:
             self._q.put(("__event__", t, (text, level)))
 
-    def static(self, entity: str, archetype: object) -> None:
+    def static_strip(self, entity: str, points: list, color: tuple[int, int, int], radius: float) -> None:
+        """A 2-D line strip of task-space points [m] that does not change over the run."""
         if self.enabled:
-            self.rec.log(entity, archetype, static=True)
+            strip = self._rr.LineStrips2D([view_points(points)], colors=[color], radii=radius)
+            self.rec.log(entity, strip, static=True)
 
-    def blueprint(self, bp: rrb.Blueprint) -> None:
+    def send_side_blueprint(self) -> None:
+        """The layout of a side's views (only the master sends it: one per recording)."""
         if self.enabled:
-            self.rec.send_blueprint(bp)
+            self.rec.send_blueprint(side_blueprint())
 
     def pump(self, now: float) -> None:
         """Pump mode: do at most one piece of sending work; ``now`` is the caller's clock [s]."""
@@ -133,7 +145,7 @@ class LiveLog:
                 others.append((key, t, v))
             else:
                 rows[key].append((t, v))
-        rec = self.rec
+        rec, rr = self.rec, self._rr
         jobs = []
         for key, items in rows.items():
             ts = np.fromiter((t for t, _ in items), dtype=float, count=len(items))
@@ -185,6 +197,8 @@ class LiveLog:
 
 def side_blueprint() -> rrb.Blueprint:
     """Arms on the left; positions, forces, delays and loop timing on the right."""
+    import rerun.blueprint as rrb
+
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial2DView(origin="/arms", name="arms",

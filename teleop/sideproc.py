@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rerun as rr
 import zenoh
 
 from common.arm import elbow_position
@@ -37,7 +36,7 @@ from common.receiver import Receiver
 from common.side import LOG_COLUMNS, Role
 from teleop import opinput, origin, topics
 from teleop.clock import RunClock, Ticker, drop_realtime, freeze_heap, set_realtime
-from teleop.live_log import LiveLog, side_blueprint, view_points
+from teleop.live_log import LiveLog
 from teleop.procmain import serve
 from teleop.stats import summary, write_json
 from teleop.tracefile import IOThread, TraceWriter, read_trace, trace_path
@@ -322,10 +321,10 @@ class SideProcess:
             layout.append(("/force/f_e", offsets["f_coupling"], 2, ["f_e x", "f_e y"]))
         log.table("side", layout)
         if r == "master":
-            log.blueprint(side_blueprint())
+            log.send_side_blueprint()
             period = 2 * np.pi / max(self.cfg.path.omega, 1e-3)
             path = [self.side.path(t)[0] for t in np.linspace(0.0, period, 400)]
-            log.static("/arms/path", rr.LineStrips2D([view_points(path)], colors=[[220, 40, 40]], radii=0.004))
+            log.static_strip("/arms/path", path, (220, 40, 40), 0.004)
 
     # -------------------------------------------------------------- results
 

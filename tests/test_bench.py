@@ -27,6 +27,7 @@ def test_bench_json_has_every_figure() -> None:
         assert doc["sweep"][run]["sim_s_per_s"] > 0 and doc["sweep"][run]["cores"] >= 1, run
     for role in ("master", "slave"):
         assert 0 < doc["startup_s"][role]["warm"] < 30  # the process started and ticked
+        assert 0 < doc["startup_s"][role]["warm_rerun"] < 30  # also with Rerun and its .rrd tee
 
 
 def test_the_naive_baseline_is_the_same_computation() -> None:

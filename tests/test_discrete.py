@@ -49,9 +49,17 @@ def test_bad_input_is_refused_with_a_clear_error() -> None:
 
 
 @pytest.mark.parametrize("module", ["teleop.sideproc", "channel.process"])
-def test_the_processes_start_without_scipy_signal_or_stats(module: str) -> None:
-    """Importing scipy.signal or scipy.stats costs a real-time process ~2 s of start-up here."""
-    code = f"import sys, {module}; print(sorted(m for m in ('scipy.signal', 'scipy.stats') if m in sys.modules))"
+def test_the_processes_start_without_scipy_signal_or_stats_or_rerun(module: str) -> None:
+    """Importing scipy.signal or scipy.stats costs a real-time process ~2 s of start-up here, and
+    Rerun 0.6-1.0 s, which a ``--no-rerun`` process (a log without sinks) must not pay."""
+    code = (f"import sys, {module}; from teleop.live_log import LiveLog; LiveLog('slave', 'r', None, None); "
+            "print(sorted(m for m in ('scipy.signal', 'scipy.stats', 'rerun') if m in sys.modules))")  # fmt: skip
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]", r.stdout
+
+
+def test_a_side_process_does_not_load_scipy_special_which_only_the_channel_uses() -> None:
+    code = "import sys, teleop.sideproc; print('scipy.special' in sys.modules)"
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "False", (r.stdout, r.stderr)

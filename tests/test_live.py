@@ -17,13 +17,20 @@ from scipy import stats
 
 from channel.process import load_channel_trace
 from common.config import Config
+from common.ledger import CAUSES
 from common.lockstep import simulate
 from common.metrics import compute
-from teleop.sideproc import load_side_trace
+from teleop.sideproc import ARM_EVERY, load_side_trace
+from teleop.tracefile import read_trace, trace_path
 
 ROOT = Path(__file__).resolve().parents[1]
 TELEOP = [sys.executable, "-m", "teleop"]
 LAW = stats.foldnorm(0.1 / 0.01, scale=0.01)
+PERIODS = 10_000  # the live run's 10 s at 1 kHz
+# Periods a side runs rather than skips (overrun policy) are the host's timing, a figure the soak
+# judges: a fresh-clone CI run on a loaded 2-GHz VM (2026-12-15) ran 67 % of them. These tests
+# check that nothing is lost of what ran, and ask only that most of it ran.
+MOST = 0.5 * PERIODS
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +49,9 @@ def test_run_exits_zero_and_every_process_exits_zero(live_run) -> None:
     for name in ("master", "slave"):
         p = doc["processes"][name]
         assert p["exit_code"] == 0
-        assert p["ticks"] > 9000  # 10 s at 1 kHz, minus the few skipped by the overrun policy
+        assert p["ticks"] + p["skipped"] == PERIODS  # every period was run or skipped, counted
+        assert p["ticks"] > MOST
+        assert p["published"] == p["ticks"]
         assert set(p["lateness_us"]) >= {"p50", "p99", "max"}
         assert p["packets"]["accepted"] > 500
         assert p["packets"]["received"] == p["packets"]["accepted"] + sum(p["packets"]["rejected"].values())
@@ -50,7 +59,7 @@ def test_run_exits_zero_and_every_process_exits_zero(live_run) -> None:
     assert set(ch["release_error_us"]) >= {"p50", "p99", "max"}
     for d in ("m2s", "s2m"):
         v = ch["directions"][d]
-        assert v["in"] > 9000 and v["delivered"] + sum(v["dropped"].values()) <= v["in"]
+        assert v["in"] > MOST and v["delivered"] + sum(v["dropped"].values()) <= v["in"]
 
 
 def test_every_packet_is_accounted_for(live_run) -> None:
@@ -58,7 +67,7 @@ def test_every_packet_is_accounted_for(live_run) -> None:
     acc = json.loads((out / "run.json").read_text())["accounting"]
     for d in ("m2s", "s2m"):
         a = acc[d]
-        assert a["published"] > 9000
+        assert a["published"] > MOST
         assert a["lost_before_channel"] == 0  # reliable, BLOCK: Zenoh lost nothing on the way in
         assert a["unaccounted"] == {"channel": 0, "channel_to_receiver": 0, "receiver": 0}, a
 
@@ -67,7 +76,8 @@ def test_delays_the_slave_measured_follow_the_injected_law(live_run) -> None:
     out, _ = live_run
     slave, ch = load_side_trace(out, "slave"), load_channel_trace(out)
     measured = slave["rx_delay"]
-    assert len(measured) > 9000
+    sent = json.loads((out / "run.json").read_text())["processes"]["master"]["published"]
+    assert len(measured) > 0.95 * sent  # all but the last ~100 ms in flight at the end
     applied = ch["m2s_delay"]
     assert stats.kstest(applied, LAW.cdf).pvalue > 0.01  # the channel's draws themselves, all of them
     assert stats.kstest(applied + 0.01, LAW.cdf).pvalue < 1e-6  # and the test can tell a wrong law
@@ -94,7 +104,8 @@ def test_tracking_metrics_match_the_offline_simulator(live_run) -> None:
     for key in ("slave_impedance_rmse_m", "master_impedance_rmse_m", "master_slave_rmse_m", "force_rmse_n"):
         assert np.isfinite(live[key])
         assert 0.33 * off[key] < live[key] < 3.0 * off[key], (key, live[key], off[key])
-    assert live["transport_extra_latency_us"]["m2s"]["count"] > 9000
+    sent = json.loads((out / "run.json").read_text())["processes"]["master"]["published"]
+    assert live["transport_extra_latency_us"]["m2s"]["count"] > 0.95 * sent
     # beyond the paper: the same drift and energy metrics as offline
     assert 0.2 * off["position_drift_m"] < live["position_drift_m"] < 5.0 * off["position_drift_m"]
     assert np.isfinite(live["channel_energy_j"]) and np.isfinite(live["operator_energy_j"])
@@ -125,12 +136,15 @@ def test_recording_holds_one_recording_with_all_three_processes(live_run) -> Non
     for ch in RrdReader(str(out / "all.rrd")).stream():
         if not ch.is_static:
             rows[ch.entity_path] = rows.get(ch.entity_path, 0) + ch.to_record_batch().num_rows
-    ticks = {n: json.loads((out / "run.json").read_text())["processes"][n]["ticks"] for n in ("master", "slave")}
+    doc = json.loads((out / "run.json").read_text())
+    ticks = {n: doc["processes"][n]["ticks"] for n in ("master", "slave")}
+    ch = doc["processes"]["channel"]["directions"]
     assert rows["/x/master"] == ticks["master"]  # every tick reached the recording
     assert rows["/x/slave"] == ticks["slave"]
-    assert rows["/delay/channel_m2s"] > 9000
-    assert rows["/timing/channel_release_error"] > 18000
-    assert rows["/arms/slave"] > 250
+    assert rows["/delay/channel_m2s"] == ch["m2s"]["in"] > MOST  # every packet's fate, as it arrived
+    assert rows["/timing/channel_release_error"] > 0.95 * (ch["m2s"]["delivered"] + ch["s2m"]["delivered"])
+    k = np.asarray(read_trace(trace_path(out, "slave", "ticks"))["k"]).astype(np.int64)
+    assert rows["/arms/slave"] == np.count_nonzero(k % ARM_EVERY == 0) > 0.5 * MOST / ARM_EVERY  # every drawing
     assert rows["/timing/master_lateness"] == ticks["master"]
 
 
@@ -210,8 +224,13 @@ def test_the_link_is_changed_while_running(tmp_path: Path) -> None:
     events = json.loads((tmp_path / "run.json").read_text())["processes"]["channel"]["events"]
     t_change = next(e["t"] for e in events if e["text"].startswith("link m2s"))
     assert t_change < duration - 1.0, events
-    # everything after the change is dropped (timed from the channel's own note, not from our sleep)
-    assert ch["m2s"]["dropped"]["loss"] >= 0.95 * (duration - t_change) / 1e-3, (t_change, ch["m2s"]["dropped"])
+    # every packet that reached the channel after the change is dropped for loss (timed from the
+    # channel's own note, not from our sleep; 5 ms for the note to be taken after the change)
+    fates = read_trace(trace_path(tmp_path, "channel", "m2s"))
+    after = np.asarray(fates["arrival_s"]) > t_change + 5e-3
+    assert after.sum() > 0.5 * (duration - t_change) / 1e-3, (t_change, after.sum())
+    assert (np.asarray(fates["cause"])[after] == CAUSES.index("loss")).all()
+    assert ch["m2s"]["dropped"]["loss"] >= after.sum()
     assert ch["s2m"]["delay_s"]["p99"] > 0.18  # the later delays come from the new mean
 
 
