@@ -98,8 +98,9 @@ class LinkModel:
         if p.model == "uniform":
             return p.low + (p.high - p.low) * u
         if p.model == "truncnormal":
-            lo, hi = special().ndtr((p.low - p.mean) / p.std), special().ndtr((p.high - p.mean) / p.std)
-            return min(p.high, max(p.low, p.mean + p.std * float(special().ndtri(lo + (hi - lo) * u))))
+            sp = special()
+            lo, hi = sp.ndtr((p.low - p.mean) / p.std), sp.ndtr((p.high - p.mean) / p.std)
+            return min(p.high, max(p.low, p.mean + p.std * float(sp.ndtri(lo + (hi - lo) * u))))
         if p.model == "pareto":
             return max(0.0, p.mean + p.std * standard_pareto(u, p.pareto_shape))
         z = 0.25 * float(special().ndtri(u)) + 0.75 * standard_pareto(self._uniform(rng, 1), p.pareto_shape)

@@ -250,12 +250,16 @@ class Soak:
         elif a.kind == "hostile_stop":
             for h in self.hostile.get(a.slot, []):
                 if h.target == a.target and not h.halt.is_set():
-                    h.halt.set()
-                    h.join(timeout=5)
-                    self.hostile_sent.append({"slot": a.slot, "target": h.target, "sent": dict(h.sent),
-                                              "held": h.held, "t": [h.t_start, self.now()]})  # fmt: skip
+                    self.stop_hostile(h, a.slot)
                     held = f", {h.held} held back while the {h.target} was not up" if h.held else ""
                     self.note(f"hostile packets at the {a.target} stopped: {sum(h.sent.values())} sent{held}")
+
+    def stop_hostile(self, h: Hostile, slot: int) -> None:
+        """Stop one injector and record what it sent (slot -1: stopped by the run's end)."""
+        h.halt.set()
+        h.join(timeout=5)
+        self.hostile_sent.append({"slot": slot, "target": h.target, "sent": dict(h.sent), "held": h.held,
+                                  "t": [h.t_start, self.now()]})  # fmt: skip
 
     def send_link(self, session: Any, quiet: bool = False) -> bool:
         """Give the channel the current phase's link; False if no channel answered."""
@@ -436,10 +440,7 @@ def _run(soak: Soak, slots: list[Slot], actions: list[Action]) -> bool:
             for hs in soak.hostile.values():
                 for h in hs:
                     if not h.halt.is_set():
-                        h.halt.set()
-                        h.join(timeout=5)
-                        soak.hostile_sent.append({"slot": -1, "target": h.target, "sent": dict(h.sent),
-                                                  "held": h.held, "t": [h.t_start, soak.now()]})  # fmt: skip
+                        soak.stop_hostile(h, -1)
             sub.undeclare()
     finally:
         runner._stop_all([i.child for i in soak.current.values()])
