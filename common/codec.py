@@ -27,8 +27,11 @@ from __future__ import annotations
 
 import math
 import struct
+import sys
 import zlib
 from typing import NamedTuple
+
+import numpy as np
 
 from common.arm import Vec2
 
@@ -41,6 +44,14 @@ KINDS = (KIND_MASTER, KIND_SLAVE)
 _BODY = struct.Struct("<2sBBIQd18d")
 _CRC = struct.Struct("<I")
 SIZE = _BODY.size + _CRC.size
+_TOP = struct.Struct("<2sBBI")  # magic, version, kind, run tag
+_SEQ = struct.Struct("<Q")
+SEQ_AT = 8
+FIELDS_AT = 16  # the send time and the 18 values, as float64 from here
+N_FIELDS = 19
+_FIELDS = struct.Struct(f"<{N_FIELDS}d")
+# The sides read and write the fields in place as native float64 (``fields``, ``Packet``).
+_NATIVE_OK = sys.byteorder == "little"
 
 
 class CodecError(ValueError):
@@ -74,30 +85,57 @@ def run_tag(run_id: str) -> int:
     return zlib.crc32(run_id.encode("utf-8"))
 
 
+def blank(kind: int, run_tag: int) -> bytearray:
+    """A packet of ``kind`` and ``run_tag`` with its header written: fill the fields
+    (``Packet.fields``), then ``seal`` it with the sequence number."""
+    if kind not in KINDS:
+        raise CodecError("bad_kind", f"kind {kind!r} is not one of {KINDS}")
+    buf = bytearray(SIZE)
+    _TOP.pack_into(buf, 0, MAGIC, VERSION, kind, run_tag)
+    return buf
+
+
+def seal(buf: bytearray, seq: int) -> None:
+    """Write the sequence number and the checksum into a filled packet."""
+    if not 0 <= seq < 2**64:
+        raise CodecError("bad_seq", f"sequence number {seq!r} out of u64 range")
+    _SEQ.pack_into(buf, SEQ_AT, seq)
+    _CRC.pack_into(buf, _BODY.size, zlib.crc32(memoryview(buf)[: _BODY.size]))
+
+
+class Packet:
+    """A side's outgoing packet, written in place each tick: ``fields`` (N_FIELDS,) is a
+    float64 view of the send time [s] and the 18 values (the ``StateMsg`` order, SI units)."""
+
+    def __init__(self, kind: int, run_tag: int) -> None:
+        if not _NATIVE_OK:  # pragma: no cover - every platform this runs on is little-endian
+            raise RuntimeError("in-place packets need a little-endian host")
+        self.buf = blank(kind, run_tag)
+        self.fields = np.frombuffer(self.buf, dtype=np.float64, count=N_FIELDS, offset=FIELDS_AT)
+
+    def seal(self, seq: int) -> bytes:
+        """Seal with ``seq``; the packet's bytes."""
+        seal(self.buf, seq)
+        return bytes(self.buf)
+
+
 def encode(m: StateMsg) -> bytes:
     """Serialize ``m``; raises CodecError on values that cannot be sent."""
-    if m.kind not in KINDS:
-        raise CodecError("bad_kind", f"kind {m.kind!r} is not one of {KINDS}")
-    if not 0 <= m.seq < 2**64:
-        raise CodecError("bad_seq", f"sequence number {m.seq!r} out of u64 range")
-    body = _BODY.pack(
-        MAGIC,
-        VERSION,
-        m.kind,
-        m.run_tag,
-        m.seq,
-        m.t,
-        *m.q,
-        *m.dq,
-        *m.x,
-        *m.dx,
-        *m.ddx,
-        *m.f_meas,
-        *m.f_est,
-        *m.wave,
-        *m.energy,
-    )
-    return body + _CRC.pack(zlib.crc32(body))
+    buf = blank(m.kind, m.run_tag)
+    _FIELDS.pack_into(buf, FIELDS_AT, m.t, *m.q, *m.dq, *m.x, *m.dx, *m.ddx, *m.f_meas, *m.f_est, *m.wave, *m.energy)
+    seal(buf, m.seq)
+    return bytes(buf)
+
+
+def fields(data: bytes) -> np.ndarray:
+    """The send time and the 18 values of a checked packet, (N_FIELDS,) float64, read-only
+    (a view of ``data``; a copy, read-only too, if ``data`` is not 8-byte aligned, so that
+    compiled code always sees one array type)."""
+    f = np.frombuffer(data, dtype="<f8", count=N_FIELDS, offset=FIELDS_AT)
+    if not f.flags.aligned:
+        f = f.copy()
+        f.flags.writeable = False
+    return f
 
 
 _HEAD = struct.Struct("<BIQd")  # kind, run tag, seq, send time at offset 3

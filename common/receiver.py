@@ -20,7 +20,9 @@ from __future__ import annotations
 import math
 from collections import Counter
 
-from common.codec import CodecError, StateMsg, check_header, decode
+import numpy as np
+
+from common.codec import CodecError, StateMsg, check_header, decode, fields
 
 MAX_AHEAD_S = 1.0  # default max_ahead [s]
 MAX_AGE_S = 10.0  # default max_age [s]
@@ -44,6 +46,10 @@ class Receiver:
         self.max_age = max_age
         self.latest: StateMsg | None = None
         self.latest_arrival: float | None = None  # when ``latest`` arrived [s]
+        # ``latest`` as the sides' kernels read it, and its arrival [s], set in one assignment so
+        # that a reader on another thread never pairs a packet with another's arrival time:
+        # (``common.codec.fields`` of the packet (19,), arrival).
+        self.newest: tuple[np.ndarray, float] | None = None
         self.received = 0
         self.accepted = 0
         self.rejected: Counter[str] = Counter()
@@ -87,6 +93,7 @@ class Receiver:
             return False
         self.latest = msg
         self.latest_arrival = now
+        self.newest = (fields(data), now)
         self.accepted += 1
         return True
 

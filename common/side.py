@@ -3,11 +3,15 @@
 This is *the* step function: the kernels ``side_control`` and ``side_advance``
 on ``SideK`` parameters and a ``SideState``. The offline simulator runs them
 in a compiled loop (``common.lockstep``); the real-time processes call them
-through the ``Side`` handle, once per tick at run time ``t``::
+through the ``Side`` handle, one compiled call per tick at run time ``t``
+(``side_step``: control, the outgoing packet's fields, the plant over
+[t, t + dt], the divergence test)::
 
-    tick = side.control(t, remote)   # remote: newest StateMsg from the other side, or None
-    ...publish encode(tick.msg)...
-    side.advance()                   # integrate the plant over [t, t + dt]
+    event, code = side.step(t, receiver.newest, row, max_joint_speed, max_task_error)
+    ...publish side.packet.seal(seq)...   # the state to send, written in place
+
+``Side.control`` and ``Side.advance`` are the same kernels as two calls with
+Python values (a ``StateMsg`` in, a ``Tick`` out), for tools and tests.
 
 How the sides are coupled (the paper's coupling, position-force, wave
 variables) and what the slave's environment does is ``common.coupling``.
@@ -22,7 +26,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from common.arm import ArmParams, Mat2, Vec2, forward_kinematics, task_acceleration, terms_trig, transpose_times, trig
-from common.codec import KIND_MASTER, KIND_SLAVE, StateMsg
+from common.codec import KIND_MASTER, KIND_SLAVE, N_FIELDS, Packet, StateMsg
 from common.controller import (
     ControllerParams,
     CtrlK,
@@ -83,6 +87,7 @@ LOG_COLUMNS: tuple[tuple[str, int], ...] = (
     ("energy", 2), ("pc", 1),
 )  # fmt: skip
 LOG_WIDTH = sum(w for _, w in LOG_COLUMNS)
+ROW_WIDTH = LOG_WIDTH + 4  # what ``side_step`` writes a tick: LOG_COLUMNS, then x_d (2) [m], dx_d (2) [m/s]
 
 
 @dataclass(frozen=True)
@@ -283,6 +288,35 @@ def side_hold(k: SideK, st: SideState) -> None:
 
 
 @kernel
+def remote_fields(f: np.ndarray) -> Remote:
+    """The coupling's view of a packet's fields (N_FIELDS,): send time [s], then q, dq, x,
+    dx, ddx, f_meas, f_est, wave, energy (``common.codec``)."""
+    return Remote((f[1], f[2]), (f[5], f[6]), (f[7], f[8]), (f[9], f[10]), (f[11], f[12]), (f[13], f[14]),
+                  (f[15], f[16]), (f[17], f[18]))  # fmt: skip
+
+
+@kernel
+def side_step(
+    k: SideK, st: SideState, t: float, has_remote: bool, f: np.ndarray, arrived: float, row: np.ndarray,
+    tx: np.ndarray, max_joint_speed: float, max_task_error: float,
+) -> tuple[int, int]:  # fmt: skip
+    """One period of a real-time side: ``side_control`` at ``t`` [s] against the remote
+    packet's fields ``f`` (N_FIELDS,; ignored unless ``has_remote``), arrived at ``arrived``
+    [s]; the row (ROW_WIDTH,) into ``row``; the state to send into ``tx`` (N_FIELDS,, the
+    packet's fields); ``side_advance``; then ``divergence_code`` of the advanced state.
+    Returns (watchdog event, divergence code)."""
+    r = remote_fields(f) if has_remote else no_remote()
+    o = side_control(k, st, t, has_remote, r, f[0] if has_remote else 0.0, arrived, row)
+    row[LOG_WIDTH], row[LOG_WIDTH + 1], row[LOG_WIDTH + 2], row[LOG_WIDTH + 3] = o.xd[0], o.xd[1], o.dxd[0], o.dxd[1]
+    tx[0] = t
+    sent = (o.q, o.dq, o.x, o.dx, o.ddx, o.f_meas, o.f_est, o.wave, o.energy)
+    for i in range(9):
+        tx[1 + 2 * i], tx[2 + 2 * i] = sent[i]
+    side_advance(k, st)
+    return o.event, divergence_code(st.s[Y : Y + 4], o.x, o.xd, max_joint_speed, max_task_error)
+
+
+@kernel
 def divergence_code(y: np.ndarray, x: Vec2, xd: Vec2, max_joint_speed: float, max_task_error: float) -> int:
     """0, or why a side with state ``y`` (4,) must stop (see DIVERGED); ``x``, ``xd``
     at the last tick [m]. Comparisons are False for NaN, hence the negated forms."""
@@ -331,6 +365,15 @@ def control_entry(
 
 
 @entry
+def step_entry(
+    h: list[tuple[SideK, SideState]], t: float, has: bool, f: np.ndarray, at: float, row: np.ndarray,
+    tx: np.ndarray, vmax: float, emax: float,
+) -> tuple[int, int]:  # fmt: skip
+    k, st = h[0]
+    return side_step(k, st, t, has, f, at, row, tx, vmax, emax)
+
+
+@entry
 def advance_entry(kl: list[SideK], sl: list[SideState]) -> None:
     side_advance(kl[0], sl[0])
 
@@ -343,6 +386,10 @@ def hold_entry(kl: list[SideK], sl: list[SideState]) -> None:
 def handles(k: SideK, st: SideState) -> tuple[list[SideK], list[SideState]]:
     """The one-element lists the entry points take (sharing ``st``'s arrays)."""
     return handle(k), handle(st)
+
+
+NO_FIELDS = np.zeros(N_FIELDS)  # the fields ``side_step`` gets when there is no remote state
+NO_FIELDS.flags.writeable = False  # read-only like a received packet's, so one compiled version serves both
 
 
 class Side:
@@ -371,6 +418,8 @@ class Side:
         self.watchdog = Watchdog(params.safety.watchdog_s, self.st.s[WATCHDOG:])
         self._log = np.zeros(LOG_WIDTH)
         self.handles = handles(self.k, self.st)
+        self._pair = handle((self.k, self.st))  # one pointer for ``step_entry`` (~2 us a list to cross)
+        self.packet = Packet(self.kind, run_tag)  # the state ``step`` sends, written in place
 
     @property
     def y(self) -> tuple[float, float, float, float]:
@@ -400,18 +449,39 @@ class Side:
             has, r, r_t = True, remote_of(remote), remote.t
             at = remote.t if arrived is None else arrived
         o = control_entry(*self.handles, t, has, r, r_t, at, self._log)
-        event = None
-        if o.event == TRIPPED_EVENT:
-            what = "holding position" if self.role == "slave" else "force reflection off"
-            other = "master" if self.role == "slave" else "slave"
-            event = f"watchdog tripped: nothing from the {other} for {self.watchdog.timeout:.3f} s; {what}"
-        elif o.event == RECOVERED_EVENT:
-            event = "watchdog recovered: fresh packets again"
-        # The sequence number is the tick index: monotonic across a restart of
-        # the process within one run, so receivers never lock out a newcomer.
-        msg = StateMsg(self.kind, round(t / self.dt), t, o.q, o.dq, o.x, o.dx, o.ddx, o.f_meas, o.f_est, self.run_tag,
+        event = self.event_text(o.event)
+        msg = StateMsg(self.kind, self.seq(t), t, o.q, o.dq, o.x, o.dx, o.ddx, o.f_meas, o.f_est, self.run_tag,
                        o.wave, o.energy)  # fmt: skip
         return Tick(msg, tuple(self._log.tolist()), o.xd, o.dxd, event)
+
+    def step(self, t: float, newest: tuple[np.ndarray, float] | None, row: np.ndarray, max_joint_speed: float,
+             max_task_error: float) -> tuple[int, int]:  # fmt: skip
+        """One period in one compiled call (``side_step``): control at ``t`` [s] against
+        ``newest`` (a ``Receiver.newest``: the remote packet's fields and its arrival [s], or
+        None), the state to send into ``packet`` (seal it with ``seq(t)``), the plant over
+        [t, t + dt]. ``row`` (ROW_WIDTH,) gets LOG_COLUMNS, x_d, dx_d. Returns (watchdog
+        event, divergence code): see ``event_text`` and ``common.side.divergence_reason``."""
+        if newest is None:
+            f, at, has = NO_FIELDS, 0.0, False
+        else:
+            (f, at), has = newest, True
+        return step_entry(self._pair, t, has, f, at, row, self.packet.fields, max_joint_speed,  # type: ignore[no-any-return]
+                          max_task_error)  # fmt: skip
+
+    def seq(self, t: float) -> int:
+        """The sequence number of the packet sent at ``t`` [s]: the tick index. Monotonic across
+        a restart of the process within one run, so receivers never lock out a newcomer."""
+        return round(t / self.dt)
+
+    def event_text(self, event: int) -> str | None:
+        """What a watchdog event code means for this side, or None."""
+        if event == TRIPPED_EVENT:
+            what = "holding position" if self.role == "slave" else "force reflection off"
+            other = "master" if self.role == "slave" else "slave"
+            return f"watchdog tripped: nothing from the {other} for {self.watchdog.timeout:.3f} s; {what}"
+        if event == RECOVERED_EVENT:
+            return "watchdog recovered: fresh packets again"
+        return None
 
     def set_operator_input(self, u: Vec2 | None) -> None:
         """The live operator's device reading for the next ticks, (2,) in [-1, 1] (master,

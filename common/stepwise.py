@@ -1,7 +1,8 @@
 """The offline run stepped from Python with the real-time processes' own parts.
 
 ``simulate_stepwise`` advances the same ``Side`` handles as the master and
-slave processes, sends real encoded packets through ``SimLink`` (the channel
+slave processes, with the same call a tick (``Side.step``), sends the
+packets they write through ``SimLink`` (the channel
 process's ``LinkModel`` on simulated time) and receives them with the
 processes' ``Receiver``. ``common.lockstep.simulate`` must give bit-identical
 results; the tests hold it to that, which is what makes the compiled loop's
@@ -13,11 +14,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.codec import KIND_MASTER, KIND_SLAVE, encode, run_tag
+from common.codec import KIND_MASTER, KIND_SLAVE, run_tag
 from common.config import Config
 from common.link import SimLink
 from common.lockstep import SimResult, channel_rngs, delay_trace, make_sides, safety_stats, split_columns
 from common.receiver import Receiver
+from common.side import LOG_WIDTH, ROW_WIDTH, divergence_reason
 
 
 def simulate_stepwise(cfg: Config, controller: str, seed: int, run_id: str = "offline") -> SimResult:
@@ -31,38 +33,33 @@ def simulate_stepwise(cfg: Config, controller: str, seed: int, run_id: str = "of
     rx_master, rx_slave = Receiver(KIND_SLAVE, tag, dt), Receiver(KIND_MASTER, tag, dt)
     n = round(cfg.sim.duration / dt)
     vmax, emax = cfg.sim.max_joint_speed, cfg.sim.max_task_error
-    log_m: list[tuple[float, ...]] = []
-    log_s: list[tuple[float, ...]] = []
-    refs: list[tuple[float, ...]] = []
+    rows_m, rows_s = np.empty((n, ROW_WIDTH)), np.empty((n, ROW_WIDTH))
     reason: str | None = None
+    steps = 0
     for k in range(n):
         t = k * dt
         for at, pkt in s2m.deliver(t):
             rx_master.offer(pkt, at)
         for at, pkt in m2s.deliver(t):
             rx_slave.offer(pkt, at)
-        tm = master.control(t, rx_master.latest, rx_master.latest_arrival)
-        ts = slave.control(t, rx_slave.latest, rx_slave.latest_arrival)
-        m2s.send(encode(tm.msg), t)
-        s2m.send(encode(ts.msg), t)
-        log_m.append(tm.log)
-        log_s.append(ts.log)
-        refs.append((*tm.xd, *tm.dxd, *ts.xd, *ts.dxd))
-        master.advance()
-        slave.advance()
-        reason = master.divergence(tm.msg.x, tm.xd, vmax, emax) or slave.divergence(ts.msg.x, ts.xd, vmax, emax)
+        _, code_m = master.step(t, rx_master.newest, rows_m[k], vmax, emax)
+        _, code_s = slave.step(t, rx_slave.newest, rows_s[k], vmax, emax)
+        m2s.send(master.packet.seal(master.seq(t)), t)
+        s2m.send(slave.packet.seal(slave.seq(t)), t)
+        steps = k + 1
+        reason = divergence_reason("master", code_m, vmax, emax) or divergence_reason("slave", code_s, vmax, emax)
         if reason is not None:
             break
-    steps = len(log_m)
-    ref = np.array(refs, dtype=float).reshape(steps, 8)
+    log_m, log_s = rows_m[:steps, :LOG_WIDTH], rows_s[:steps, :LOG_WIDTH]
+    ref = np.concatenate([rows_m[:steps, LOG_WIDTH:], rows_s[:steps, LOG_WIDTH:]], axis=1)
     return SimResult(
         controller=controller,
         seed=seed,
         t=np.arange(steps) * dt,
         xd=ref[:, 0:2],
         dxd=ref[:, 2:4],
-        master=split_columns(np.array(log_m, dtype=float).reshape(steps, -1), ref[:, 0:4]),
-        slave=split_columns(np.array(log_s, dtype=float).reshape(steps, -1), ref[:, 4:8]),
+        master=split_columns(log_m, ref[:, 0:4]),
+        slave=split_columns(log_s, ref[:, 4:8]),
         delays_m2s=np.column_stack([m2s.send_times, m2s.delays]).reshape(-1, 2),
         delays_s2m=np.column_stack([s2m.send_times, s2m.delays]).reshape(-1, 2),
         channel={name: _link_stats(link) for name, link in (("m2s", m2s), ("s2m", s2m))},

@@ -7,9 +7,10 @@ Per-side step = control + one RK4 plant step, three ways:
   loop (the offline simulator's and the sweep's path), timed over chunks of
   100 ticks (no clock inside compiled code): median and p99 of the chunks'
   per-tick means;
-- ``process``: the same kernels called through ``Side`` once per tick, as the
-  real-time processes call them (one Python-to-compiled crossing per call,
-  building the packet's ``StateMsg``), timed per call with ``perf_counter_ns``;
+- ``process``: one period as the real-time processes run it: ``Side.step`` (one
+  Python-to-compiled crossing: control, the packet's fields written in place,
+  the plant, the divergence test) and sealing the packet (sequence number and
+  CRC), timed per period with ``perf_counter_ns``;
 - ``naive``: ``benchmarks.naive.NaiveSide``, the straightforward numpy-on-2x2
   version of the same step (checked against the core to 1e-9).
 
@@ -41,11 +42,12 @@ from typing import Any
 import numpy as np
 
 from benchmarks.naive import NaiveSide
+from common.codec import fields
 from common.config import Config
 from common.coupling import Remote
 from common.jit import entry
 from common.lockstep import LANES, make_sides, simulate, simulate_lanes
-from common.side import LOG_WIDTH, SideK, SideState, side_advance, side_control
+from common.side import LOG_WIDTH, ROW_WIDTH, SideK, SideState, side_advance, side_control
 from common.stepwise import simulate_stepwise
 from teleop.simcmd import ALL
 
@@ -85,28 +87,30 @@ def kernel_costs(cfg: Config, controller: str, steps: int) -> dict[str, dict[str
 
 
 def step_costs(cfg: Config, controller: str, steps: int, lag: int = 100) -> dict[str, dict[str, float]]:
-    """Median and p99 [us] of one control+plant step for each side, called through ``Side``."""
+    """Median and p99 [us] of one period of each side as the processes run it: ``Side.step``
+    (one compiled call) and sealing the packet it wrote, against the other side's packets."""
     master, slave = make_sides(cfg, controller, 0)
-    dt = cfg.sim.dt
+    dt, vmax, emax = cfg.sim.dt, cfg.sim.max_joint_speed, cfg.sim.max_task_error
+    row_m, row_s = np.zeros(ROW_WIDTH), np.zeros(ROW_WIDTH)
     past_m: deque = deque(maxlen=lag)
     past_s: deque = deque(maxlen=lag)
     cost: dict[str, list[int]] = {"master": [], "slave": []}
     clock = time.perf_counter_ns
     for k in range(steps):
         t = k * dt
-        rm = past_s[0] if len(past_s) == lag else None
-        rs = past_m[0] if len(past_m) == lag else None
+        rm = (fields(past_s[0]), t) if len(past_s) == lag else None
+        rs = (fields(past_m[0]), t) if len(past_m) == lag else None
         a = clock()
-        tm = master.control(t, rm, t)
-        master.advance()
+        master.step(t, rm, row_m, vmax, emax)
+        pm = master.packet.seal(k)
         b = clock()
-        ts = slave.control(t, rs, t)
-        slave.advance()
+        slave.step(t, rs, row_s, vmax, emax)
+        ps = slave.packet.seal(k)
         c = clock()
         cost["master"].append(b - a)
         cost["slave"].append(c - b)
-        past_m.append(tm.msg)
-        past_s.append(ts.msg)
+        past_m.append(pm)
+        past_s.append(ps)
     return {side: _stats_us(v) for side, v in cost.items()}
 
 

@@ -1,7 +1,7 @@
 """Rerun layer for the live processes: the loop enqueues, batches go out in its slack.
 
 The 1 kHz loop only calls ``row(table, t, values)`` (one ``SimpleQueue.put``,
-~1 us); every ``period`` seconds the queue is drained and sent as one
+~1 us), or hands over a block of rows with ``rows``; every ``period`` seconds the queue is drained and sent as one
 ``send_columns`` per entity (a ``rr.log`` per scalar would cost 30-50 us each
 and most of a core). Who sends: in ``pump`` mode the loop itself calls
 ``pump()`` after its tick's work, which performs at most one send (one
@@ -98,6 +98,11 @@ class LiveLog:
         if self.enabled:
             self._q.put((key, t, values))
 
+    def rows(self, key: str, t: np.ndarray, block: np.ndarray) -> None:
+        """Many rows of a table at once: times ``t`` (n,) [s] and ``block`` (n, width)."""
+        if self.enabled:
+            self._q.put(("__rows__", 0.0, (key, t, block)))
+
     def strip(self, entity: str, t: float, points: list, color: tuple[int, int, int] = (200, 200, 200)) -> None:
         """A 2-D line strip (an arm) at run time ``t``."""
         if self.enabled:
@@ -134,22 +139,28 @@ class LiveLog:
 
     def _plan(self) -> list:
         """Take everything queued; return the sends to make, as closures."""
-        rows: dict[str, list] = defaultdict(list)
+        rows: dict[str, list] = defaultdict(list)  # a table is fed by ``row`` or by ``rows``, not both
+        blocks: dict[str, list] = defaultdict(list)
         others = []
         while True:
             try:
                 key, t, v = self._q.get_nowait()
             except queue.Empty:
                 break
-            if key.startswith("__"):
+            if key == "__rows__":
+                blocks[v[0]].append((v[1], v[2]))
+            elif key.startswith("__"):
                 others.append((key, t, v))
             else:
                 rows[key].append((t, v))
-        rec, rr = self.rec, self._rr
-        jobs = []
         for key, items in rows.items():
             ts = np.fromiter((t for t, _ in items), dtype=float, count=len(items))
-            arr = np.array([v for _, v in items], dtype=float).reshape(len(items), -1)
+            blocks[key].append((ts, np.array([v for _, v in items], dtype=float).reshape(len(items), -1)))
+        rec, rr = self.rec, self._rr
+        jobs = []
+        for key, pieces in blocks.items():
+            ts = np.concatenate([t for t, _ in pieces])
+            arr = np.concatenate([a for _, a in pieces])
             idx = [rr.TimeColumn(TIMELINE, duration=ts)]
             for entity, first, width, _ in self._tables[key]:
                 cols = arr[:, first : first + width]
@@ -158,7 +169,7 @@ class LiveLog:
                         e, indexes=i, columns=rr.Scalars.columns(scalars=c)
                     )
                 )
-            self.rows_logged += len(items)
+            self.rows_logged += len(ts)
 
         def rest() -> None:
             for key, t, v in others:

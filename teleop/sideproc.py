@@ -2,10 +2,12 @@
 
 Thin shell around the pure step function ``common.side.Side``: each tick it
 waits for its absolute deadline, reads the receiver's newest remote state,
-runs ``Side.control``, publishes the encoded state, integrates the plant,
-and enqueues one log row. Zenoh callbacks only feed the ``Receiver``.
-Every tick goes to ``OUT/<role>.ticks.trace`` and every valid received
-packet to ``OUT/<role>.rx.trace`` in batches of 200 (``teleop.tracefile``),
+runs ``Side.step`` (one compiled call: control, the packet written in place,
+the plant over the period, the divergence test) with its row written straight
+into the trace's buffer, and publishes the sealed packet. Zenoh callbacks only
+feed the ``Receiver``. Every tick goes to ``OUT/<role>.ticks.trace`` and to
+Rerun (each batch of the trace, as one block), and every valid received
+packet to ``OUT/<role>.rx.trace``, in batches of 200 (``teleop.tracefile``),
 and the status counters to ``OUT/<role>.status.json`` once a second, so a
 SIGKILL loses at most the last batch and memory does not grow with the run.
 SIGINT / SIGTERM stop the loop; the process then writes ``OUT/<role>.json``
@@ -28,12 +30,12 @@ import numpy as np
 import zenoh
 
 from common.arm import elbow_position
-from common.codec import KIND_MASTER, KIND_SLAVE, encode, run_tag
+from common.codec import KIND_MASTER, KIND_SLAVE, run_tag
 from common.config import load
 from common.controller import CONTROLLERS
 from common.lockstep import make_side, safety_stats
 from common.receiver import Receiver
-from common.side import LOG_COLUMNS, Role
+from common.side import LOG_COLUMNS, ROW_WIDTH, Role, divergence_reason
 from teleop import opinput, origin, topics
 from teleop.clock import RunClock, Ticker, drop_realtime, freeze_heap, set_realtime
 from teleop.live_log import LiveLog
@@ -133,10 +135,11 @@ class SideProcess:
         self.exit_code = 0
         out = args.out
         self.io = IOThread()
-        self.trace = TraceWriter(trace_path(out, role, "ticks"), tick_columns(), io=self.io)
-        self.rx_trace = TraceWriter(trace_path(out, role, "rx"), ("seq", "delay_s"), io=self.io)
         rrd = None if args.no_rerun else out / f"{role}.rrd"
         self.log = LiveLog(role, self.run_id, rrd, None if args.no_rerun else args.rerun_url, mode="pump")
+        on_batch = self._to_rerun if self.log.enabled else None
+        self.trace = TraceWriter(trace_path(out, role, "ticks"), tick_columns(), io=self.io, on_batch=on_batch)
+        self.rx_trace = TraceWriter(trace_path(out, role, "rx"), ("seq", "delay_s"), io=self.io)
         model = self.cfg.coupling.human.model
         self.input = operator_input(getattr(args, "input", None), model) if role == "master" else None
         self.input_live = False
@@ -226,6 +229,8 @@ class SideProcess:
         vmax, emax = self.cfg.sim.max_joint_speed, self.cfg.sim.max_task_error
         arm = (self.cfg.master.arm if self.role == "master" else self.cfg.slave.arm).k
         color = (40, 90, 220) if self.role == "master" else (230, 230, 230)
+        row = slice(1, 1 + ROW_WIDTH)  # the side's row within a trace record: after k, before the timing
+        q_at, x_at = 1 + COLUMN["q"], 1 + COLUMN["x"]
         while not self.stop.is_set() and k < n_end:
             late, missed = ticker.wait(k)
             if missed:
@@ -238,16 +243,16 @@ class SideProcess:
             t = k * dt
             if self.input is not None:
                 self._poll_input(t)
-            tick = side.control(t, rx.latest, rx.latest_arrival)
-            if tick.event is not None:
-                self.note(tick.event, "WARN" if "tripped" in tick.event else "INFO")
-            pub.put(encode(tick.msg))
+            rec = trace.slot()
+            event, code = side.step(t, rx.newest, rec[row], vmax, emax)
+            pub.put(side.packet.seal(k))  # the sequence number is the tick index (``Side.seq``)
             self.published += 1
-            side.advance()
-            log.row("side", t, (*tick.log, *tick.xd, late * 1e6))
+            if event:
+                text = side.event_text(event)
+                self.note(text, "WARN" if "tripped" in text else "INFO")
             if k % ARM_EVERY == 0:
-                q = tick.msg.q
-                log.strip(f"/arms/{self.role}", t, [[0.0, 0.0], list(elbow_position(arm, q)), list(tick.msg.x)], color)
+                q, x = (rec[q_at], rec[q_at + 1]), [rec[x_at], rec[x_at + 1]]
+                log.strip(f"/arms/{self.role}", t, [[0.0, 0.0], list(elbow_position(arm, q)), x], color)
             if k % STATUS_EVERY == 0:
                 doc = self._status(t)
                 status.put(json.dumps(doc))
@@ -257,15 +262,19 @@ class SideProcess:
                     arrived, rx.delay_log = rx.delay_log, []
                 for seq_delay in arrived:
                     rx_trace.append(seq_delay)
-            why = side.divergence(tick.msg.x, tick.xd, vmax, emax)
-            work = ticker.done(k)
-            trace.append((k, *tick.log, *tick.xd, *tick.dxd, late * 1e6, work))
-            if why is not None:
+            rec[0], rec[-2], rec[-1] = k, late * 1e6, ticker.done(k)
+            trace.commit()
+            if code:
+                why = divergence_reason(self.role, code, vmax, emax)
                 self.note(f"diverged: {why}; stopping the loop (the arm is no longer driven)", "ERROR")
                 self.exit_code = 3
                 break
             log.pump(t)  # at most one Rerun send, in the slack before the next deadline
             k += 1
+
+    def _to_rerun(self, block: np.ndarray) -> None:
+        """A batch of trace records (n, tick_columns) to Rerun, as one block of rows."""
+        self.log.rows("side", block[:, 0] * self.cfg.sim.dt, block)
 
     def _poll_input(self, t: float) -> None:
         """The operator device's newest reading into the side; a change of liveness is an event."""
@@ -293,32 +302,28 @@ class SideProcess:
 
     def _declare_logging(self) -> None:
         """Entity layout of this side's rows (README: live recording) and the static path."""
-        log, r = self.log, self.role
-        offsets, col = {}, 0
-        for name, w in LOG_COLUMNS:
-            offsets[name] = col
-            col += w
+        log, r, c = self.log, self.role, {name: 1 + i for name, i in COLUMN.items()}  # within a trace record
+        late = tick_columns().index("lateness_us")
         layout = [
-            (f"/x/{r}", offsets["x"], 2, [f"{r} x", f"{r} y"]),
-            (f"/q/{r}", offsets["q"], 2, [f"{r} q1", f"{r} q2"]),
-            (f"/dq/{r}", offsets["dq"], 2, [f"{r} dq1", f"{r} dq2"]),
-            (f"/tau/{r}", offsets["tau"], 2, [f"{r} tau1", f"{r} tau2"]),
-            (f"/dob/{r}", offsets["d_hat"], 4, [f"{r} d_hat1", f"{r} d_hat2", f"{r} true d1", f"{r} true d2"]),
-            (f"/anfis/{r}", offsets["w_norm"], 1, [f"{r} |W|"]),
-            (f"/delay/{r}_remote_age", offsets["remote_age"], 1, [f"{r}: age of newest remote packet"]),
-            (f"/passivity/{r}_energy", offsets["energy"], 2, [f"{r} E_in", f"{r} E_out"]),
-            (f"/passivity/{r}_damper", offsets["pc"], 1, [f"{r} passivity controller"]),
-            # row = LOG_COLUMNS (col values), then x_d (2), then the tick's lateness (1)
-            (f"/timing/{r}_lateness", col + 2, 1, [f"{r} tick lateness"]),
+            (f"/x/{r}", c["x"], 2, [f"{r} x", f"{r} y"]),
+            (f"/q/{r}", c["q"], 2, [f"{r} q1", f"{r} q2"]),
+            (f"/dq/{r}", c["dq"], 2, [f"{r} dq1", f"{r} dq2"]),
+            (f"/tau/{r}", c["tau"], 2, [f"{r} tau1", f"{r} tau2"]),
+            (f"/dob/{r}", c["d_hat"], 4, [f"{r} d_hat1", f"{r} d_hat2", f"{r} true d1", f"{r} true d2"]),
+            (f"/anfis/{r}", c["w_norm"], 1, [f"{r} |W|"]),
+            (f"/delay/{r}_remote_age", c["remote_age"], 1, [f"{r}: age of newest remote packet"]),
+            (f"/passivity/{r}_energy", c["energy"], 2, [f"{r} E_in", f"{r} E_out"]),
+            (f"/passivity/{r}_damper", c["pc"], 1, [f"{r} passivity controller"]),
+            (f"/timing/{r}_lateness", late, 1, [f"{r} tick lateness"]),
         ]
         if r == "master":
             layout += [
-                ("/force/f_h", offsets["f_meas"], 2, ["f_h x", "f_h y"]),
-                ("/force/F_s_hat", offsets["f_coupling"], 2, ["F_s_hat x", "F_s_hat y"]),
-                ("/x/desired", col, 2, ["desired x", "desired y"]),
+                ("/force/f_h", c["f_meas"], 2, ["f_h x", "f_h y"]),
+                ("/force/F_s_hat", c["f_coupling"], 2, ["F_s_hat x", "F_s_hat y"]),
+                ("/x/desired", c["xd"], 2, ["desired x", "desired y"]),
             ]
         else:
-            layout.append(("/force/f_e", offsets["f_coupling"], 2, ["f_e x", "f_e y"]))
+            layout.append(("/force/f_e", c["f_coupling"], 2, ["f_e x", "f_e y"]))
         log.table("side", layout)
         if r == "master":
             log.send_side_blueprint()
@@ -369,6 +374,18 @@ class SideProcess:
     def save(self) -> None:
         """Stats JSON (the traces are already on disk but for their last batch); every exit path."""
         write_json(self.args.out / f"{self.role}.json", self.results())
+
+
+def _row_columns() -> dict[str, int]:
+    """Where each value starts in a ``Side.step`` row: LOG_COLUMNS, then xd (2), dxd (2)."""
+    out, i = {}, 0
+    for name, w in (*LOG_COLUMNS, ("xd", 2), ("dxd", 2)):
+        out[name] = i
+        i += w
+    return out
+
+
+COLUMN = _row_columns()
 
 
 def tick_columns() -> list[str]:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import queue
-import struct
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -56,18 +55,31 @@ class IOThread:
 
 
 class TraceWriter:
-    """One stream of records with the given columns (each column one float64)."""
+    """One stream of records with the given columns (each column one float64).
 
-    def __init__(self, path: Path, columns: Sequence[str], batch: int = 200, io: IOThread | None = None) -> None:
+    Records are rows of a preallocated (batch, columns) array: ``append`` copies
+    one in, or a caller writes ``slot()`` (the next row, a view) in place and
+    calls ``commit``. A full batch goes to the OS, and to ``on_batch`` (a copy of
+    its rows, (n, columns)) if given: the live Rerun layer takes the same rows.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        columns: Sequence[str],
+        batch: int = 200,
+        io: IOThread | None = None,
+        on_batch: Callable[[np.ndarray], None] | None = None,
+    ) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self.io = io
         self.columns = tuple(columns)
         self.batch = batch
+        self.on_batch = on_batch
         self.records = 0
         self.written = 0  # records handed to the OS
-        self._row = struct.Struct("<" + "d" * len(self.columns))
-        self._buf = bytearray()
+        self._rows = np.zeros((batch, len(self.columns)), dtype="<f8")
         self._pending = 0
         self._f = path.open("wb")
         header = json.dumps({"format": MAGIC, "columns": list(self.columns)})
@@ -76,7 +88,15 @@ class TraceWriter:
 
     def append(self, values: Sequence[float]) -> None:
         """One record (as many values as columns); a full batch goes to the OS."""
-        self._buf += self._row.pack(*values)
+        self._rows[self._pending] = values
+        self.commit()
+
+    def slot(self) -> np.ndarray:
+        """The next record's row (columns,), to be written in place, then ``commit``."""
+        return self._rows[self._pending]
+
+    def commit(self) -> None:
+        """The row of ``slot`` is a record now; a full batch goes to the OS."""
         self.records += 1
         self._pending += 1
         if self._pending >= self.batch:
@@ -85,17 +105,18 @@ class TraceWriter:
     def flush(self) -> None:
         """Hand the buffered records to the OS (on the IO thread if there is one)."""
         if self._pending and not self._f.closed:
-            data = bytes(self._buf)
+            block = self._rows[: self._pending].copy()
             if self.io is None:
-                self._write(data)
+                self._write(block)
             else:
-                self.io.submit(self._write, data)
+                self.io.submit(self._write, block)
             self.written += self._pending
-            self._buf.clear()
             self._pending = 0
+            if self.on_batch is not None:
+                self.on_batch(block)
 
-    def _write(self, data: bytes) -> None:
-        self._f.write(data)
+    def _write(self, block: np.ndarray) -> None:
+        self._f.write(block.data)
         self._f.flush()
 
     def sync(self) -> None:

@@ -10,12 +10,14 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
+import numpy as np
+
 from common.arm import elbow_position
-from common.codec import encode
+from common.codec import encode, fields
 from common.config import Config
 from common.controller import CONTROLLERS
 from common.lockstep import make_sides, simulate
-from common.side import Side
+from common.side import ROW_WIDTH, Side
 
 
 def warm(cfg: Config | None = None) -> float:
@@ -40,10 +42,12 @@ def prime(scratch: Side) -> None:
     milliseconds each, which must not land inside the 1 kHz loop.
     """
     dt = scratch.dt
-    tick = scratch.control(0.0, None)
-    scratch.advance()
+    row = np.zeros(ROW_WIDTH)
+    scratch.step(0.0, None, row, 1.0, 1.0)
+    sent = scratch.packet.seal(0)
     scratch.hold()
-    scratch.control(2 * dt, tick.msg, dt)
-    scratch.divergence(tick.msg.x, tick.xd, 1.0, 1.0)
-    elbow_position(scratch.k.plant.arm, tick.msg.q)  # the Rerun arm strip
+    scratch.step(2 * dt, (fields(sent), dt), row, 1.0, 1.0)
+    elbow_position(scratch.k.plant.arm, (row[0], row[1]))  # the Rerun arm strip
+    tick = scratch.control(3 * dt, None)  # the two-call path of tools and tests
+    scratch.advance()
     encode(tick.msg)

@@ -6,11 +6,23 @@ import math
 import struct
 import zlib
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common.codec import KIND_MASTER, KIND_SLAVE, SIZE, CodecError, StateMsg, decode, encode, run_tag
+from common.codec import (
+    KIND_MASTER,
+    KIND_SLAVE,
+    SIZE,
+    CodecError,
+    Packet,
+    StateMsg,
+    decode,
+    encode,
+    fields,
+    run_tag,
+)
 
 MSG = StateMsg(KIND_SLAVE, 12345, 1.234, (0.1, 0.2), (0.3, -0.4), (1.0, 1.7), (0.01, -0.02), (0.5, 0.6),
                (10.0, 0.0), (-0.3, 0.2), run_tag("run-a"), (0.7, -0.8), (3.5, 0.25))  # fmt: skip
@@ -24,6 +36,29 @@ def test_round_trip_is_exact() -> None:
     data = encode(MSG)
     assert len(data) == SIZE == 172
     assert decode(data) == MSG
+
+
+def test_a_packet_written_in_place_is_the_encoded_message() -> None:
+    """The sides fill ``Packet.fields`` from compiled code and seal it: the same bytes as ``encode``."""
+    p = Packet(MSG.kind, MSG.run_tag)
+    p.fields[:] = (MSG.t, *MSG.q, *MSG.dq, *MSG.x, *MSG.dx, *MSG.ddx, *MSG.f_meas, *MSG.f_est, *MSG.wave, *MSG.energy)
+    data = p.seal(MSG.seq)
+    assert data == encode(MSG) and decode(data) == MSG
+    f = fields(data)
+    assert not f.flags.writeable and f.flags.aligned and np.array_equal(f, p.fields)
+    p.fields[0] = 9.0  # the buffer is reused: sealing again gives the new packet, the old bytes stay
+    assert decode(p.seal(7)).t == 9.0 and decode(data).t == MSG.t
+    with pytest.raises(CodecError, match="bad_kind"):
+        Packet(3, 0)
+    with pytest.raises(CodecError, match="bad_seq"):
+        p.seal(-1)
+
+
+def test_fields_of_an_unaligned_buffer_are_an_aligned_copy() -> None:
+    data = encode(MSG)
+    odd = memoryview(bytearray(b"x" + data))[1:]  # the same bytes at an odd address
+    f = fields(odd)
+    assert f.flags.aligned and not f.flags.writeable and np.array_equal(f, fields(data))
 
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)

@@ -179,3 +179,42 @@ def test_runs_in_lanes_are_bit_identical_to_runs_alone() -> None:
             _assert_same(simulate(cfg, controller, r.seed), r, f"{case} seed {r.seed} in lanes vs alone")
     steps = {r.steps for r in simulate_lanes(from_dict(CASES["divergent"]), "pid", [1, 2, 3])}
     assert len(steps) == 3  # the lanes really stopped at different ticks
+
+
+@pytest.mark.parametrize("case,controller", [("paper", "anfis-dob"), ("paper", "rbf"), ("wave", "anfis-dob"),
+                                             ("tdpa", "anfis-dob"), ("sensorless", "dob")])  # fmt: skip
+def test_one_step_call_is_the_two_call_path(case: str, controller: str) -> None:
+    """``Side.step`` (the processes' one compiled call a tick, its packet written in place) against
+    ``Side.control`` + ``advance`` + ``divergence`` with Python values: the same rows, packets and
+    states, bit for bit, through a watchdog trip (nothing from the other side for 300 ticks) and back."""
+    from common.codec import encode, fields
+    from common.lockstep import make_sides
+    from common.side import LOG_WIDTH, ROW_WIDTH
+
+    cfg = from_dict(CASES[case])
+    vmax, emax, dt, lag = cfg.sim.max_joint_speed, cfg.sim.max_task_error, cfg.sim.dt, 40
+    one, two = make_sides(cfg, controller, 5), make_sides(cfg, controller, 5)
+    sent_one: list[list[bytes]] = [[], []]
+    sent_two: list[list] = [[], []]
+    events = []
+    row = np.empty(ROW_WIDTH)
+    for k in range(700):
+        t = k * dt
+        for i in (0, 1):
+            j, fresh = k - lag, not 300 <= k < 600
+            a, b = one[i], two[i]
+            newest = (fields(sent_one[1 - i][j]), t - 0.001) if j >= 0 and fresh else None
+            event, code = a.step(t, newest, row, vmax, emax)
+            packet = a.packet.seal(a.seq(t))
+            tick = b.control(t, sent_two[1 - i][j] if j >= 0 and fresh else None, t - 0.001)
+            b.advance()
+            assert np.array_equal(row[:LOG_WIDTH], np.array(tick.log), equal_nan=True), (k, i)
+            assert tuple(row[LOG_WIDTH:]) == (*tick.xd, *tick.dxd), (k, i)
+            assert packet == encode(tick.msg), (k, i)
+            assert np.array_equal(a.st.s, b.st.s, equal_nan=True), (k, i)
+            assert a.event_text(event) == tick.event, (k, i)
+            assert (code != 0) == (b.divergence(tick.msg.x, tick.xd, vmax, emax) is not None), (k, i)
+            events += [tick.event] if tick.event else []
+            sent_one[i].append(packet)
+            sent_two[i].append(tick.msg)
+    assert any("tripped" in e for e in events) and any("recovered" in e for e in events)

@@ -22,6 +22,7 @@ from common.lockstep import simulate
 from common.metrics import compute
 from teleop.sideproc import ARM_EVERY, load_side_trace
 from teleop.tracefile import read_trace, trace_path
+from tests.test_sim import _read_scalars
 
 ROOT = Path(__file__).resolve().parents[1]
 TELEOP = [sys.executable, "-m", "teleop"]
@@ -146,6 +147,16 @@ def test_recording_holds_one_recording_with_all_three_processes(live_run) -> Non
     k = np.asarray(read_trace(trace_path(out, "slave", "ticks"))["k"]).astype(np.int64)
     assert rows["/arms/slave"] == np.count_nonzero(k % ARM_EVERY == 0) > 0.5 * MOST / ARM_EVERY  # every drawing
     assert rows["/timing/master_lateness"] == ticks["master"]
+    # and each entity holds its own column of the ticks trace, value for value
+    master = read_trace(trace_path(out, "master", "ticks"))
+    for entity, cols in (
+        ("/x/master", ("x.0", "x.1")),
+        ("/x/desired", ("xd.0", "xd.1")),
+        ("/force/f_h", ("f_meas.0", "f_meas.1")),
+        ("/timing/master_lateness", ("lateness_us",)),
+    ):
+        want = np.column_stack([master[c] for c in cols])
+        assert np.array_equal(_read_scalars(out / "all.rrd", entity), want), entity
 
 
 def test_killing_a_child_fails_the_run_fast_and_names_it(tmp_path: Path) -> None:

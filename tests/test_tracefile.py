@@ -31,6 +31,21 @@ def test_records_round_trip_in_batches(tmp_path: Path, threaded: bool) -> None:
     assert np.array_equal(t["k"], np.arange(25.0)) and np.array_equal(t["x"], 0.5 * np.arange(25))
 
 
+def test_rows_written_in_place_reach_the_file_and_the_batch_listener(tmp_path: Path) -> None:
+    batches: list[np.ndarray] = []
+    w = TraceWriter(tmp_path / "a.trace", ("k", "x", "y"), batch=4, io=IOThread(), on_batch=batches.append)
+    for k in range(10):
+        row = w.slot()
+        row[0], row[1:] = k, (k * 0.5, -k)
+        w.commit()
+    assert [len(b) for b in batches] == [4, 4]  # the listener gets each full batch, a copy of its rows
+    w.close()
+    assert [len(b) for b in batches] == [4, 4, 2]
+    t = read_trace(w.path)
+    assert np.array_equal(np.concatenate(batches), np.column_stack([t["k"], t["x"], t["y"]]))
+    assert np.array_equal(t["y"], -np.arange(10.0))
+
+
 def test_a_partial_last_record_is_ignored_and_a_foreign_file_refused(tmp_path: Path) -> None:
     w = TraceWriter(tmp_path / "a.trace", ("a", "b", "c"))
     w.append((1.0, 2.0, 3.0))
