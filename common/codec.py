@@ -165,15 +165,24 @@ def check_header(data: bytes) -> tuple[int, int, int, float]:
     return kind, tag, seq, t
 
 
+def checked_fields(data: bytes) -> np.ndarray:
+    """``fields`` of a packet whose header passed ``check_header``, after checking that
+    every one is finite; raise CodecError("non_finite") otherwise."""
+    f = fields(data)
+    v = f.tolist()
+    # Fast path: a finite sum means every term is finite; otherwise look closer
+    # (a sum of huge finite values may overflow without any term being bad).
+    if not math.isfinite(sum(v)) and not all(math.isfinite(x) for x in v):
+        raise CodecError("non_finite", "NaN or infinite value in the packet")
+    return f
+
+
 def decode(data: bytes) -> StateMsg:
     """Parse and check a packet; raise CodecError(reason) on anything wrong."""
     check_header(data)
+    checked_fields(data)
     f = _BODY.unpack_from(data)
     v = f[6:]
-    # Fast path: a finite sum means every term is finite; otherwise look closer
-    # (a sum of huge finite values may overflow without any term being bad).
-    if not math.isfinite(sum(v) + f[5]) and not all(math.isfinite(x) for x in (f[5], *v)):
-        raise CodecError("non_finite", "NaN or infinite value in the packet")
     return StateMsg(
         f[2], f[4], f[5], (v[0], v[1]), (v[2], v[3]), (v[4], v[5]), (v[6], v[7]),
         (v[8], v[9]), (v[10], v[11]), (v[12], v[13]), f[3], (v[14], v[15]), (v[16], v[17]),

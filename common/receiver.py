@@ -22,7 +22,7 @@ from collections import Counter
 
 import numpy as np
 
-from common.codec import CodecError, StateMsg, check_header, decode, fields
+from common.codec import CodecError, StateMsg, check_header, checked_fields, decode
 
 MAX_AHEAD_S = 1.0  # default max_ahead [s]
 MAX_AGE_S = 10.0  # default max_age [s]
@@ -44,12 +44,13 @@ class Receiver:
         self.dt = dt
         self.max_ahead = max_ahead
         self.max_age = max_age
-        self.latest: StateMsg | None = None
-        self.latest_arrival: float | None = None  # when ``latest`` arrived [s]
-        # ``latest`` as the sides' kernels read it, and its arrival [s], set in one assignment so
-        # that a reader on another thread never pairs a packet with another's arrival time:
-        # (``common.codec.fields`` of the packet (19,), arrival).
+        # The newest accepted packet as the sides' kernels read it, and its arrival [s], set in
+        # one assignment so that a reader on another thread never pairs a packet with another's
+        # arrival time: (``common.codec.fields`` of the packet (19,), arrival).
         self.newest: tuple[np.ndarray, float] | None = None
+        self._data: bytes | None = None  # that packet, and its sequence number
+        self._seq = -1
+        self._msg: tuple[bytes, StateMsg] | None = None  # a packet and its ``decode``, made on first use
         self.received = 0
         self.accepted = 0
         self.rejected: Counter[str] = Counter()
@@ -78,24 +79,39 @@ class Receiver:
             if sent > now + self.max_ahead:
                 self.rejected["from_future"] += 1
                 return False
-            if sent < now - self.max_age and self.latest is not None:
+            has = self._data is not None
+            if sent < now - self.max_age and has:
                 self.rejected["stale"] += 1
                 return False
-            last = self.latest
-            if last is not None and seq <= last.seq:  # superseded: its payload is never looked at
+            if has and seq <= self._seq:  # superseded: its payload is never looked at
                 self.delay_log.append((seq, now - sent))
-                self.rejected["duplicate" if seq == last.seq else "stale"] += 1
+                self.rejected["duplicate" if seq == self._seq else "stale"] += 1
                 return False
-            msg = decode(data)
+            f = checked_fields(data)
             self.delay_log.append((seq, now - sent))
         except CodecError as err:
             self.rejected[err.reason] += 1
             return False
-        self.latest = msg
-        self.latest_arrival = now
-        self.newest = (fields(data), now)
+        self._data, self._seq, self._msg = data, seq, None
+        self.newest = (f, now)
         self.accepted += 1
         return True
+
+    @property
+    def latest(self) -> StateMsg | None:
+        """The newest accepted packet, decoded (on first use: the sides read ``newest``)."""
+        data, cached = self._data, self._msg
+        if data is None:
+            return None
+        if cached is None or cached[0] is not data:
+            cached = self._msg = (data, decode(data))
+        return cached[1]
+
+    @property
+    def latest_arrival(self) -> float | None:
+        """When ``latest`` arrived [s]."""
+        newest = self.newest
+        return None if newest is None else newest[1]
 
     @property
     def delays(self) -> list[float]:
