@@ -128,11 +128,11 @@ def encode(m: StateMsg) -> bytes:
 
 
 def fields(data: bytes) -> np.ndarray:
-    """The send time and the 18 values of a checked packet, (N_FIELDS,) float64, read-only
-    (a view of ``data``; a copy, read-only too, if ``data`` is not 8-byte aligned, so that
-    compiled code always sees one array type)."""
+    """The send time and the 18 values of a checked packet, (N_FIELDS,) float64, read-only:
+    a view of ``data`` (bytes), or a copy if ``data`` is mutable or not 8-byte aligned, so
+    that the values cannot change later and compiled code always sees one array type."""
     f = np.frombuffer(data, dtype="<f8", count=N_FIELDS, offset=FIELDS_AT)
-    if not f.flags.aligned:
+    if f.flags.writeable or not f.flags.aligned:
         f = f.copy()
         f.flags.writeable = False
     return f

@@ -54,11 +54,15 @@ def test_a_packet_written_in_place_is_the_encoded_message() -> None:
         p.seal(-1)
 
 
-def test_fields_of_an_unaligned_buffer_are_an_aligned_copy() -> None:
+def test_fields_of_an_unaligned_or_mutable_buffer_are_a_read_only_copy() -> None:
     data = encode(MSG)
     odd = memoryview(bytearray(b"x" + data))[1:]  # the same bytes at an odd address
     f = fields(odd)
     assert f.flags.aligned and not f.flags.writeable and np.array_equal(f, fields(data))
+    mutable = bytearray(data)
+    f = fields(mutable)
+    mutable[16:24] = bytes(8)  # a later change of a mutable buffer does not reach the fields
+    assert not f.flags.writeable and f[0] == MSG.t
 
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
