@@ -32,7 +32,6 @@ from common.side import (
     LOG_COLUMNS,
     LOG_WIDTH,
     Role,
-    Side,
     SideK,
     SideState,
     TickOut,
@@ -42,6 +41,7 @@ from common.side import (
     side_advance_lanes,
     side_control,
 )
+from common.sidehandle import Side
 
 
 def split_columns(rows: np.ndarray, ref: np.ndarray | None = None) -> dict[str, np.ndarray]:

@@ -3,15 +3,9 @@
 This is *the* step function: the kernels ``side_control`` and ``side_advance``
 on ``SideK`` parameters and a ``SideState``. The offline simulator runs them
 in a compiled loop (``common.lockstep``); the real-time processes call them
-through the ``Side`` handle, one compiled call per tick at run time ``t``
-(``side_step``: control, the outgoing packet's fields, the plant over
-[t, t + dt], the divergence test)::
-
-    event, code = side.step(t, receiver.newest, row, max_joint_speed, max_task_error)
-    ...publish side.packet.seal(seq)...   # the state to send, written in place
-
-``Side.control`` and ``Side.advance`` are the same kernels as two calls with
-Python values (a ``StateMsg`` in, a ``Tick`` out), for tools and tests.
+through the ``Side`` handle (``common.sidehandle``), one compiled call per
+tick (``side_step``: control, the outgoing packet's fields, the plant over
+[t, t + dt], the divergence test).
 
 How the sides are coupled (the paper's coupling, position-force, wave
 variables) and what the slave's environment does is ``common.coupling``.
@@ -26,7 +20,6 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from common.arm import ArmParams, Mat2, Vec2, forward_kinematics, task_acceleration, terms_trig, transpose_times, trig
-from common.codec import KIND_MASTER, KIND_SLAVE, N_FIELDS, Packet, StateMsg
 from common.controller import (
     ControllerParams,
     CtrlK,
@@ -38,7 +31,6 @@ from common.controller import (
 )
 from common.coupling import (
     COUPLING_STATE,
-    NO_REMOTE,
     CouplingK,
     CouplingParams,
     Remote,
@@ -47,11 +39,9 @@ from common.coupling import (
     force_source_error,
     master_coupling,
     no_remote,
-    remote_of,
-    set_operator_input,
     slave_coupling,
 )
-from common.jit import entry, handle, kernel
+from common.jit import kernel
 from common.plant import (
     DisturbanceParams,
     PlantK,
@@ -64,13 +54,11 @@ from common.plant import (
     plant_step_trig,
 )
 from common.safety import (
-    RECOVERED_EVENT,
     TRIPPED,
     TRIPPED_EVENT,
     WATCHDOG_STATE,
     Safety,
     SafetyParams,
-    Watchdog,
     hold_torque,
     limit,
     watchdog_update,
@@ -101,16 +89,6 @@ class SideParams:
     disturbance: DisturbanceParams = field(default_factory=DisturbanceParams)
     water: WaterParams = field(default_factory=WaterParams)
     safety: SafetyParams = field(default_factory=SafetyParams)
-
-
-class Tick(NamedTuple):
-    """What one control tick produced."""
-
-    msg: StateMsg  # the side's state to send to the other side
-    log: tuple[float, ...]  # one row of LOG_COLUMNS
-    xd: Vec2  # desired position at this tick [m]
-    dxd: Vec2  # desired velocity at this tick [m/s]
-    event: str | None = None  # "watchdog tripped: ..." / "watchdog recovered: ..." on a transition
 
 
 class SideK(NamedTuple):
@@ -350,163 +328,3 @@ def _solve_transposed(j: Mat2, v: Vec2) -> Vec2:
         return (0.0, 0.0)
     # J^T = [[j0, j2], [j1, j3]]
     return ((j[3] * v[0] - j[2] * v[1]) / det, (j[0] * v[1] - j[1] * v[0]) / det)
-
-
-# Entry points for a caller outside compiled code: the parameters and the state
-# come in one-element lists (numba typed lists when compiled), which cross into
-# compiled code as one pointer each, where a nested NamedTuple costs ~25 us.
-
-
-@entry
-def control_entry(
-    kl: list[SideK], sl: list[SideState], t: float, has: bool, r: Remote, r_t: float, at: float, log: np.ndarray
-) -> TickOut:
-    return side_control(kl[0], sl[0], t, has, r, r_t, at, log)
-
-
-@entry
-def step_entry(
-    h: list[tuple[SideK, SideState]], t: float, has: bool, f: np.ndarray, at: float, row: np.ndarray,
-    tx: np.ndarray, vmax: float, emax: float,
-) -> tuple[int, int]:  # fmt: skip
-    k, st = h[0]
-    return side_step(k, st, t, has, f, at, row, tx, vmax, emax)
-
-
-@entry
-def advance_entry(kl: list[SideK], sl: list[SideState]) -> None:
-    side_advance(kl[0], sl[0])
-
-
-@entry
-def hold_entry(kl: list[SideK], sl: list[SideState]) -> None:
-    side_hold(kl[0], sl[0])
-
-
-def handles(k: SideK, st: SideState) -> tuple[list[SideK], list[SideState]]:
-    """The one-element lists the entry points take (sharing ``st``'s arrays)."""
-    return handle(k), handle(st)
-
-
-NO_FIELDS = np.zeros(N_FIELDS)  # the fields ``side_step`` gets when there is no remote state
-NO_FIELDS.flags.writeable = False  # read-only like a received packet's, so one compiled version serves both
-
-
-class Side:
-    """A handle on one side's kernels, parameters and state, for the real-time processes."""
-
-    def __init__(
-        self,
-        role: Role,
-        params: SideParams,
-        coupling: CouplingParams,
-        path: DesiredPath,
-        controller: str,
-        ctrl: ControllerParams,
-        dt: float,
-        substeps: int = 1,
-        run_tag: int = 0,
-    ) -> None:
-        self.role = role
-        self.params = params
-        self.coupling = coupling
-        self.path = path
-        self.dt = dt
-        self.run_tag = run_tag
-        self.kind = KIND_MASTER if role == "master" else KIND_SLAVE
-        self.k, self.st = side_params(role, params, coupling, path, controller, ctrl, dt, substeps)
-        self.watchdog = Watchdog(params.safety.watchdog_s, self.st.s[WATCHDOG:])
-        self._log = np.zeros(LOG_WIDTH)
-        self.handles = handles(self.k, self.st)
-        self._pair = handle((self.k, self.st))  # one pointer for ``step_entry`` (~2 us a list to cross)
-        self.packet = Packet(self.kind, run_tag)  # the state ``step`` sends, written in place
-
-    @property
-    def y(self) -> tuple[float, float, float, float]:
-        """Plant state (q, dq) [rad, rad/s]."""
-        s = self.st.s
-        return (float(s[Y]), float(s[Y + 1]), float(s[Y + 2]), float(s[Y + 3]))
-
-    @property
-    def dq_limited(self) -> int:
-        """Joint-ticks under the joint-speed damper."""
-        return int(self.st.s[DQ_LIMITED])
-
-    @property
-    def tau_clipped(self) -> int:
-        """Joint-ticks with a clipped torque."""
-        return int(self.st.s[TAU_CLIPPED])
-
-    def control(self, t: float, remote: StateMsg | None, arrived: float | None = None) -> Tick:
-        """Run the controller at time ``t`` [s] against the newest ``remote`` state.
-
-        ``arrived`` [s]: when that state arrived (default: its send time); the
-        watchdog trips when nothing newer arrived for ``safety.watchdog_s``.
-        """
-        if remote is None:
-            has, r, r_t, at = False, NO_REMOTE, 0.0, 0.0
-        else:
-            has, r, r_t = True, remote_of(remote), remote.t
-            at = remote.t if arrived is None else arrived
-        o = control_entry(*self.handles, t, has, r, r_t, at, self._log)
-        event = self.event_text(o.event)
-        msg = StateMsg(self.kind, self.seq(t), t, o.q, o.dq, o.x, o.dx, o.ddx, o.f_meas, o.f_est, self.run_tag,
-                       o.wave, o.energy)  # fmt: skip
-        return Tick(msg, tuple(self._log.tolist()), o.xd, o.dxd, event)
-
-    def step(self, t: float, newest: tuple[np.ndarray, float] | None, row: np.ndarray, max_joint_speed: float,
-             max_task_error: float) -> tuple[int, int]:  # fmt: skip
-        """One period in one compiled call (``side_step``): control at ``t`` [s] against
-        ``newest`` (a ``Receiver.newest``: the remote packet's fields and its arrival [s], or
-        None), the state to send into ``packet`` (seal it with ``seq(t)``), the plant over
-        [t, t + dt]. ``row`` (ROW_WIDTH,) gets LOG_COLUMNS, x_d, dx_d. Returns (watchdog
-        event, divergence code): see ``event_text`` and ``common.side.divergence_reason``."""
-        if newest is None:
-            f, at, has = NO_FIELDS, 0.0, False
-        else:
-            (f, at), has = newest, True
-        return step_entry(self._pair, t, has, f, at, row, self.packet.fields, max_joint_speed,  # type: ignore[no-any-return]
-                          max_task_error)  # fmt: skip
-
-    def seq(self, t: float) -> int:
-        """The sequence number of the packet sent at ``t`` [s]: the tick index. Monotonic across
-        a restart of the process within one run, so receivers never lock out a newcomer."""
-        return round(t / self.dt)
-
-    def event_text(self, event: int) -> str | None:
-        """What a watchdog event code means for this side, or None."""
-        if event == TRIPPED_EVENT:
-            what = "holding position" if self.role == "slave" else "force reflection off"
-            other = "master" if self.role == "slave" else "slave"
-            return f"watchdog tripped: nothing from the {other} for {self.watchdog.timeout:.3f} s; {what}"
-        if event == RECOVERED_EVENT:
-            return "watchdog recovered: fresh packets again"
-        return None
-
-    def set_operator_input(self, u: Vec2 | None) -> None:
-        """The live operator's device reading for the next ticks, (2,) in [-1, 1] (master,
-        ``coupling.human.model = "device"``); None: no live input, the hand model drives."""
-        set_operator_input(self.st.s[COUPLING : COUPLING + COUPLING_STATE], u)
-
-    def advance(self) -> None:
-        """Integrate the plant over one period with the last tick's inputs held.
-
-        Called once after each ``control``; a real-time shell that missed a
-        deadline calls ``hold`` per missed period (the torque stays held, as
-        on a real actuator) before it resumes control.
-        """
-        advance_entry(*self.handles)
-
-    def hold(self) -> None:
-        """A missed period (real-time overrun): the plant moves on under the held
-        torque and the controller is told, so its filters span the right time."""
-        hold_entry(*self.handles)
-
-    def finite(self) -> bool:
-        return all(math.isfinite(v) for v in self.y)
-
-    def divergence(self, x: Vec2, xd: Vec2, max_joint_speed: float, max_task_error: float) -> str | None:
-        """Why this side must stop, or None; ``x``, ``xd`` at the last tick [m] (the
-        same test offline and live)."""
-        code = divergence_code(self.st.s[Y : Y + 4], x, xd, max_joint_speed, max_task_error)
-        return divergence_reason(self.role, code, max_joint_speed, max_task_error)

@@ -17,7 +17,8 @@ from common.codec import encode, fields
 from common.config import Config
 from common.controller import CONTROLLERS
 from common.lockstep import make_sides, simulate
-from common.side import ROW_WIDTH, Side
+from common.side import ROW_WIDTH
+from common.sidehandle import Side
 
 
 def warm(cfg: Config | None = None) -> float:
