@@ -21,9 +21,9 @@ import numpy as np
 
 from common.arm import forward_kinematics
 from common.channel import LinkParams, load_delay_trace
-from common.codec import run_tag
+from common.codec import N_FIELDS, run_tag
 from common.config import Config
-from common.coupling import Remote
+from common.coupling import Remote, no_remote
 from common.jit import kernel
 from common.linkplan import CORRUPT_REASONS, DROP_CAUSES, Plan, plan
 from common.receiver import MAX_AGE_S
@@ -38,8 +38,10 @@ from common.side import (
     Y,
     divergence_code,
     divergence_reason,
+    remote_fields,
     side_advance_lanes,
     side_control,
+    write_fields,
 )
 from common.sidehandle import Side
 
@@ -106,22 +108,18 @@ RECEIVED, ACCEPTED, HAS_LATEST, LATEST, ARRIVAL, REJECTED = 0, 1, 2, 3, 4, 5
 REJECTS = (*CORRUPT_REASONS, "non_finite", "stale", "duplicate")
 NON_FINITE, STALE, DUPLICATE = 3, 4, 5
 RX_STATE = REJECTED + len(REJECTS)
-# What a receiver needs of each sent state: its send time, what the couplings read
-# (``Remote``: q, x, dx, ddx, f_meas, f_est, wave, energy) and whether every field the codec carries is finite.
-H_T, H_REMOTE, H_FINITE, HISTORY = 0, 1, 17, 18
+# Each sent state as the receiver sees it: the packet's fields (``common.codec``: send time,
+# then the 18 values, written by ``write_fields``) and whether every one is finite.
+H_T, H_FINITE, HISTORY = 0, N_FIELDS, N_FIELDS + 1
 
 
 @kernel
 def _store(hist: np.ndarray, k: int, t: float, o: TickOut) -> None:
     h = hist[k]
-    h[H_T] = t
-    sent = (o.q, o.x, o.dx, o.ddx, o.f_meas, o.f_est, o.wave, o.energy)
-    for i in range(8):
-        h[H_REMOTE + 2 * i], h[H_REMOTE + 2 * i + 1] = sent[i]
-    fields = (o.q, o.dq, o.x, o.dx, o.ddx, o.f_meas, o.f_est, o.wave, o.energy)
-    ok = math.isfinite(t)
-    for i in range(9):
-        ok = ok and math.isfinite(fields[i][0]) and math.isfinite(fields[i][1])
+    write_fields(h, t, o)
+    ok = True
+    for i in range(N_FIELDS):
+        ok = ok and math.isfinite(h[i])
     h[H_FINITE] = 1.0 if ok else 0.0
 
 
@@ -157,23 +155,12 @@ def _deliver(rx: np.ndarray, hist: np.ndarray, p: Plan, i: int, k: int, t: float
 
 @kernel
 def _remote(rx: np.ndarray, hist: np.ndarray) -> tuple[bool, Remote, float, float]:
-    """The newest accepted state (``Side.control``'s view of ``Receiver.latest``)."""
+    """The newest accepted state (``Side.step``'s view of ``Receiver.newest``)."""
     j = int(rx[LATEST]) if rx[HAS_LATEST] != 0.0 else 0
     h = hist[j]
-    c = H_REMOTE
-    r = Remote(
-        (h[c], h[c + 1]),
-        (h[c + 2], h[c + 3]),
-        (h[c + 4], h[c + 5]),
-        (h[c + 6], h[c + 7]),
-        (h[c + 8], h[c + 9]),
-        (h[c + 10], h[c + 11]),
-        (h[c + 12], h[c + 13]),
-        (h[c + 14], h[c + 15]),
-    )
     if rx[HAS_LATEST] == 0.0:
-        return False, r, 0.0, 0.0
-    return True, r, h[H_T], rx[ARRIVAL]
+        return False, no_remote(), 0.0, 0.0
+    return True, remote_fields(h), h[H_T], rx[ARRIVAL]
 
 
 LANES = 8  # runs advanced together by ``simulate_lanes``: one 8-wide SIMD vector of doubles

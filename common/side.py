@@ -274,6 +274,16 @@ def remote_fields(f: np.ndarray) -> Remote:
 
 
 @kernel
+def write_fields(f: np.ndarray, t: float, o: TickOut) -> None:
+    """A packet's fields (N_FIELDS,) of the state ``o`` sent at ``t`` [s]: the inverse of
+    ``remote_fields`` (which reads the fields the couplings use)."""
+    f[0] = t
+    sent = (o.q, o.dq, o.x, o.dx, o.ddx, o.f_meas, o.f_est, o.wave, o.energy)
+    for i in range(9):
+        f[1 + 2 * i], f[2 + 2 * i] = sent[i]
+
+
+@kernel
 def side_step(
     k: SideK, st: SideState, t: float, has_remote: bool, f: np.ndarray, arrived: float, row: np.ndarray,
     tx: np.ndarray, max_joint_speed: float, max_task_error: float,
@@ -286,10 +296,7 @@ def side_step(
     r = remote_fields(f) if has_remote else no_remote()
     o = side_control(k, st, t, has_remote, r, f[0] if has_remote else 0.0, arrived, row)
     row[LOG_WIDTH], row[LOG_WIDTH + 1], row[LOG_WIDTH + 2], row[LOG_WIDTH + 3] = o.xd[0], o.xd[1], o.dxd[0], o.dxd[1]
-    tx[0] = t
-    sent = (o.q, o.dq, o.x, o.dx, o.ddx, o.f_meas, o.f_est, o.wave, o.energy)
-    for i in range(9):
-        tx[1 + 2 * i], tx[2 + 2 * i] = sent[i]
+    write_fields(tx, t, o)
     side_advance(k, st)
     return o.event, divergence_code(st.s[Y : Y + 4], o.x, o.xd, max_joint_speed, max_task_error)
 
