@@ -1,14 +1,21 @@
-"""``teleop warm``: compile (or load from numba's cache) every kernel a run uses.
+"""``teleop warm``: compile (or load from numba's cache) every kernel a run uses,
+and write the project's Python bytecode.
 
 The parent of a run calls it before it starts processes, so that none of them
 compiles on its own first tick: a cold compile takes 10-20 s on this 2-core
-VM, a warm load a fraction of a second (``common.jit``).
+VM, a warm load a fraction of a second (``common.jit``). Bytecode: Python
+writes ``__pycache__`` on import, except under ``PYTHONDONTWRITEBYTECODE``
+(set on this VM), where every process start compiled the project's ~11,000
+lines again: 0.6 s of a side's 1.7 s import (measured). ``compileall`` writes
+it explicitly; an import only reads it, and recompiles a file edited since.
 """
 
 from __future__ import annotations
 
+import compileall
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -20,12 +27,28 @@ from common.lockstep import make_sides, simulate
 from common.side import ROW_WIDTH
 from common.sidehandle import Side
 
+PACKAGES = ("common", "teleop", "master", "slave", "channel", "benchmarks")  # what the processes import
+
+
+def write_bytecode(root: Path | None = None) -> bool:
+    """Compile the project's packages (under ``root``, default: this checkout) to
+    ``__pycache__`` where stale or missing; False if some could not be written (a read-only
+    install: imports then compile in memory, as before)."""
+    root = root or Path(__file__).resolve().parent.parent
+    ok = True
+    for name in PACKAGES:
+        if (root / name).is_dir():
+            ok = bool(compileall.compile_dir(root / name, quiet=2, maxlevels=0)) and ok
+    return ok
+
 
 def warm(cfg: Config | None = None) -> float:
-    """Run every compiled path once on ``cfg`` (default config); the wall time [s]."""
+    """Write the bytecode and run every compiled path once on ``cfg`` (default config); the
+    wall time [s]."""
     from common.metrics import compute  # here: the processes import this module for prime()
 
     t0 = time.perf_counter()
+    write_bytecode()
     c = cfg or Config()
     short = replace(c, sim=replace(c.sim, duration=10 * c.sim.dt))
     for name in CONTROLLERS:

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import os
+import re
 import subprocess
 import sys
 from pathlib import Path
+
+from teleop.warm import PACKAGES, write_bytecode
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,3 +61,23 @@ def test_the_naive_baseline_is_the_same_computation() -> None:
                 assert np.allclose(side.y, y, rtol=0, atol=1e-9), (c, side.role, k)
                 assert np.allclose(tick.msg.dx, naive.dx, rtol=0, atol=1e-9), (c, side.role, k)
                 assert np.allclose(tick.msg.ddx, naive.ddx, rtol=0, atol=1e-9), (c, side.role, k)
+
+
+def test_warm_writes_the_bytecode_a_process_then_reads(tmp_path: Path) -> None:
+    """Under PYTHONDONTWRITEBYTECODE (set on the CI VM) an import never writes __pycache__,
+    so every process start compiled the project again; ``warm`` writes it, imports read it."""
+    pkg = tmp_path / "common"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "m.py").write_text("X = 1\n")
+    assert write_bytecode(tmp_path)
+    assert Path(importlib.util.cache_from_source(str(pkg / "m.py"))).exists()
+    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "PYTHONPATH": str(tmp_path)}
+    r = subprocess.run([sys.executable, "-v", "-c", "import common.m"], env=env, cwd=tmp_path, capture_output=True,
+                       text=True, timeout=60)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert re.search(r"code object from '.*m\.cpython-\d+\.pyc'", r.stderr), r.stderr[-2000:]
+    # This checkout: the session's warm-up (conftest) wrote every module the processes import.
+    for name in PACKAGES:
+        for src in (ROOT / name).glob("*.py"):
+            assert Path(importlib.util.cache_from_source(str(src))).exists(), src
