@@ -6,7 +6,7 @@ compiles on its own first tick: a cold compile takes 10-20 s on this 2-core
 VM, a warm load a fraction of a second (``common.jit``). Bytecode: Python
 writes ``__pycache__`` on import, except under ``PYTHONDONTWRITEBYTECODE``
 (set on this VM), where every process start compiled the project's ~11,000
-lines again: 0.6 s of a side's 1.7 s import (measured). ``compileall`` writes
+lines again: 0.3-0.7 s of the 1.7 s a side took to import its modules (measured). ``compileall`` writes
 it explicitly; an import only reads it, and recompiles a file edited since.
 """
 
