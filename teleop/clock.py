@@ -16,8 +16,9 @@ from __future__ import annotations
 import os
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass, field
+
+import numpy as np
 
 
 class RunClock:
@@ -35,12 +36,37 @@ class RunClock:
 RECENT = 1000  # ticks of lateness kept in memory (the full history goes to the trace file)
 
 
+class Recent:
+    """The last ``n`` values appended, in a ring buffer: bounded memory, and a summary reads
+    them as one array (``np.asarray`` of a 1,000-long deque took 88 us, measured)."""
+
+    def __init__(self, n: int = RECENT) -> None:
+        self._a = np.empty(n)
+        self._i = 0
+        self._full = False
+
+    def append(self, v: float) -> None:
+        self._a[self._i] = v
+        self._i += 1
+        if self._i == len(self._a):
+            self._i, self._full = 0, True
+
+    def values(self) -> np.ndarray:
+        """A copy of the values kept, (len,), oldest first."""
+        if not self._full:
+            return self._a[: self._i].copy()
+        return np.concatenate((self._a[self._i :], self._a[: self._i]))
+
+    def __len__(self) -> int:
+        return len(self._a) if self._full else self._i
+
+
 @dataclass
 class TickStats:
     """The recent ticks' lateness and the overrun policy's counters (bounded memory)."""
 
-    lateness_us: deque[float] = field(default_factory=lambda: deque(maxlen=RECENT))
-    work_us: deque[float] = field(default_factory=lambda: deque(maxlen=RECENT))  # wake-up to end of work
+    lateness_us: Recent = field(default_factory=Recent)
+    work_us: Recent = field(default_factory=Recent)  # wake-up to end of work
     overruns: int = 0  # ticks whose work ended after the next tick's deadline
     skipped: int = 0  # deadlines dropped by the overrun policy (plant held, no control)
 

@@ -40,7 +40,7 @@ from teleop import opinput, origin, topics
 from teleop.clock import RunClock, Ticker, drop_realtime, freeze_heap, set_realtime
 from teleop.live_log import LiveLog
 from teleop.procmain import serve
-from teleop.stats import summary, write_json
+from teleop.stats import summary, write_json, write_text
 from teleop.tracefile import IOThread, TraceWriter, read_trace, trace_path
 from teleop.warm import prime
 from teleop.zsession import add_zenoh_args, open_session, publisher, zenoh_config
@@ -253,10 +253,6 @@ class SideProcess:
             if k % ARM_EVERY == 0:
                 q, x = (rec[q_at], rec[q_at + 1]), [rec[x_at], rec[x_at + 1]]
                 log.strip(f"/arms/{self.role}", t, [[0.0, 0.0], list(elbow_position(arm, q)), x], color)
-            if k % STATUS_EVERY == 0:
-                doc = self._status(t)
-                status.put(json.dumps(doc))
-                self.io.submit(write_json, self.args.out / f"{self.role}.status.json", doc)  # what a SIGKILL leaves
             if rx.delay_log:
                 with rx_lock:
                     arrived, rx.delay_log = rx.delay_log, []
@@ -269,7 +265,12 @@ class SideProcess:
                 self.note(f"diverged: {why}; stopping the loop (the arm is no longer driven)", "ERROR")
                 self.exit_code = 3
                 break
-            log.pump(t)  # at most one Rerun send, in the slack before the next deadline
+            if k % STATUS_EVERY == 0:  # in the slack too: after the tick's work is timed and sent
+                text = json.dumps(self._status(t))  # once: the topic's and the file's (what a SIGKILL leaves)
+                status.put(text)
+                self.io.submit(write_text, self.args.out / f"{self.role}.status.json", text)
+            else:
+                log.pump(t)  # at most one Rerun send, in the slack before the next deadline
             k += 1
 
     def _to_rerun(self, block: np.ndarray) -> None:
@@ -288,7 +289,12 @@ class SideProcess:
                 self.note("operator input lost; the hand model drives", "WARN")
 
     def _status(self, t: float) -> dict[str, Any]:
-        """Once a second: counters and the last second's lateness (one percentile, ~50 us)."""
+        """Once a second: counters and the last second's lateness.
+
+        Built in the slack after a tick's work, and cheap: built inside the tick it cost 1.1-1.3
+        ms (the tick's own work is ~0.1 ms; numpy's percentile alone took ~0.2 ms a call), so
+        every status tick overran. Now ~0.2 ms (``teleop.stats.percentiles``, a ring buffer,
+        one ``json.dumps`` for the topic and the file; measured on the 2 GHz Xeon VM)."""
         st = self.ticker.stats
         with self.rx_lock:
             rx = self.rx.stats()
@@ -297,7 +303,7 @@ class SideProcess:
             "overruns": st.overruns, "skipped": st.skipped,
             "safe_state": self.side.watchdog.tripped, "safety": safety_stats(self.side),
             "events": self.events[-EVENTS_IN_STATUS:],
-            "lateness_us_last_s": summary(st.lateness_us),  # the last RECENT (1000) ticks
+            "lateness_us_last_s": summary(st.lateness_us.values()),  # the last RECENT (1000) ticks
         }  # fmt: skip
 
     def _declare_logging(self) -> None:

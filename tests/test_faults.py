@@ -152,5 +152,6 @@ def test_a_killed_side_loses_at_most_the_last_batch_of_its_recording(tmp_path: P
     # as it skips any; seen once here, k = 1), with no hole
     assert trace["k"][0] < 10 and np.diff(trace["k"]).max() < 50 and len(trace["rx_seq"]) > 2000, trace["k"][:3]
     status = json.loads((tmp_path / "slave.status.json").read_text())
-    assert k_last - 1100 <= status["ticks"] <= k_last + 1 and status["published"] == status["ticks"] + 1  # mid-tick
+    # built after the tick's record is committed: every tick it counts is published and recorded
+    assert k_last - 1100 <= status["ticks"] <= k_last + 1 and status["published"] == status["ticks"]
     assert not (tmp_path / "slave.json").exists()  # a SIGKILL writes no final stats: the checkpoint is all

@@ -12,7 +12,8 @@ import zenoh
 
 from channel.scheduler import ReleaseLoop
 from teleop import origin
-from teleop.clock import RunClock, Ticker
+from teleop.clock import Recent, RunClock, Ticker
+from teleop.stats import percentiles, summary
 
 
 def test_ticks_are_due_on_absolute_deadlines_without_drift() -> None:
@@ -121,3 +122,33 @@ def test_origin_fetch_times_out_clearly_without_a_channel(two_sessions) -> None:
     _, b = two_sessions
     with pytest.raises(TimeoutError, match="no channel served an origin"):
         origin.fetch(b, "nobody", threading.Event(), timeout_s=1.5)
+
+
+def test_recent_keeps_the_last_n_values_oldest_first() -> None:
+    r = Recent(5)
+    assert len(r) == 0 and r.values().size == 0
+    for v in range(3):
+        r.append(float(v))
+    assert len(r) == 3 and r.values().tolist() == [0.0, 1.0, 2.0]
+    for v in range(3, 12):
+        r.append(float(v))
+    assert len(r) == 5 and r.values().tolist() == [7.0, 8.0, 9.0, 10.0, 11.0]
+    got = r.values()
+    got[0] = -1.0  # a copy: the status's summary cannot disturb the ring
+    assert r.values()[0] == 7.0
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 10, 99, 100, 101, 1000, 4321])
+def test_percentiles_are_numpys_bit_for_bit(n: int) -> None:
+    """The status's cheap percentiles must be the numbers ``np.percentile`` gives, exactly."""
+    rng = np.random.default_rng(n)
+    qs = (0, 1, 25, 33.3, 50, 75, 99, 99.9, 100)
+    for a in (rng.normal(100.0, 30.0, n), rng.integers(0, 4, n).astype(float), np.full(n, 7.5)):
+        before = a.copy()
+        assert percentiles(a, qs) == [float(v) for v in np.percentile(a, qs)]
+        assert np.array_equal(a, before)  # not sorted in place
+    a = rng.normal(size=n)
+    a[n // 2] = np.nan
+    assert all(np.isnan(percentiles(a, (50, 99))))
+    s = summary(rng.normal(size=n))
+    assert s["count"] == n and s["p50"] <= s["p99"] <= s["max"]
