@@ -43,8 +43,8 @@ from teleop import origin, topics
 from teleop.clock import RunClock, drop_realtime, freeze_heap, set_realtime
 from teleop.live_log import LiveLog
 from teleop.procmain import serve
-from teleop.sideproc import EVENTS_IN_STATUS, add_common_args
-from teleop.stats import summary, write_json, write_text
+from teleop.sideproc import EVENTS_IN_STATUS, add_common_args, publish_status
+from teleop.stats import summary, write_json
 from teleop.tracefile import IOThread, TraceWriter, read_trace, trace_path
 from teleop.zsession import open_session, publisher, zenoh_config
 
@@ -266,9 +266,7 @@ class ChannelProcess:
                 log.pump(now)
                 if now >= next_status[0]:
                     next_status[0] = now + 1.0
-                    text = json.dumps(self._status())  # once: the topic's and the file's (what a SIGKILL leaves)
-                    status.put(text)
-                    self.io.submit(write_text, args.out / "channel.status.json", text)
+                    publish_status(status, self.io, args.out / "channel.status.json", self._status())
 
             def should_stop() -> bool:
                 # Outlive the sides by 1 s so that their last packets are still delivered.

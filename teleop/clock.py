@@ -66,7 +66,6 @@ class TickStats:
     """The recent ticks' lateness and the overrun policy's counters (bounded memory)."""
 
     lateness_us: Recent = field(default_factory=Recent)
-    work_us: Recent = field(default_factory=Recent)  # wake-up to end of work
     overruns: int = 0  # ticks whose work ended after the next tick's deadline
     skipped: int = 0  # deadlines dropped by the overrun policy (plant held, no control)
 
@@ -118,7 +117,6 @@ class Ticker:
         """Call when tick ``k``'s work is finished: counts an overrun if it spilled over; the work [us]."""
         t = self.clock.now()
         work = (t - self._woke) * 1e6
-        self.stats.work_us.append(work)
         if t > (k + 1) * self.dt:
             self.stats.overruns += 1
         return work

@@ -51,6 +51,14 @@ STATUS_EVERY = 1000  # ticks between status messages (1 Hz at 1 kHz)
 EVENTS_IN_STATUS = 20  # the newest events in each status (and checkpoint), so a SIGKILL keeps them
 
 
+def publish_status(pub: zenoh.Publisher, io: IOThread, path: Path, doc: dict[str, Any]) -> None:
+    """A process's status, encoded once: on its topic, and (by the I/O thread) to ``path``,
+    the checkpoint a SIGKILL leaves."""
+    text = json.dumps(doc)
+    pub.put(text)
+    io.submit(write_text, path, text)
+
+
 def add_common_args(p: argparse.ArgumentParser, default_mode: str) -> None:
     """Flags every process shares: config, run id, output, Rerun, Zenoh."""
     p.add_argument("--config", type=Path, default=None, metavar="FILE", help="TOML config (see teleop config --dump)")
@@ -266,9 +274,7 @@ class SideProcess:
                 self.exit_code = 3
                 break
             if k % STATUS_EVERY == 0:  # in the slack too: after the tick's work is timed and sent
-                text = json.dumps(self._status(t))  # once: the topic's and the file's (what a SIGKILL leaves)
-                status.put(text)
-                self.io.submit(write_text, self.args.out / f"{self.role}.status.json", text)
+                publish_status(status, self.io, self.args.out / f"{self.role}.status.json", self._status(t))
             else:
                 log.pump(t)  # at most one Rerun send, in the slack before the next deadline
             k += 1
