@@ -45,7 +45,7 @@ from teleop.live_log import LiveLog
 from teleop.procmain import serve
 from teleop.sideproc import EVENTS_IN_STATUS, add_common_args, publish_status
 from teleop.stats import summary, write_json
-from teleop.tracefile import IOThread, TraceWriter, read_trace, trace_path
+from teleop.tracefile import Checkpoint, IOThread, TraceWriter, read_trace, trace_path
 from teleop.zsession import open_session, publisher, zenoh_config
 
 _SEQ = struct.Struct("<Q")
@@ -122,6 +122,7 @@ class ChannelProcess:
         self.run_id = topics.check_run_id(args.run_id)
         rng_m2s, rng_s2m = channel_rngs(args.seed)
         self.io = IOThread()
+        self.checkpoint = Checkpoint(args.out / "channel.status.json")
         self.dirs = {
             "m2s": Direction("m2s", self.cfg.channel.m2s, rng_m2s, args.out, self.io),
             "s2m": Direction("s2m", self.cfg.channel.s2m, rng_s2m, args.out, self.io),
@@ -266,7 +267,7 @@ class ChannelProcess:
                 log.pump(now)
                 if now >= next_status[0]:
                     next_status[0] = now + 1.0
-                    publish_status(status, self.io, args.out / "channel.status.json", self._status())
+                    publish_status(status, self.io, self.checkpoint, self._status())
 
             def should_stop() -> bool:
                 # Outlive the sides by 1 s so that their last packets are still delivered.
@@ -352,6 +353,7 @@ class ChannelProcess:
         for d in self.dirs.values():
             d.fates.close()
             d.releases.close()
+        self.checkpoint.close()  # after the closes above: their sync ran any pending write
         self.log.close()
 
     def save(self) -> None:

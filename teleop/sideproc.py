@@ -40,8 +40,8 @@ from teleop import opinput, origin, topics
 from teleop.clock import RunClock, Ticker, drop_realtime, freeze_heap, set_realtime
 from teleop.live_log import LiveLog
 from teleop.procmain import serve
-from teleop.stats import summary, write_json, write_text
-from teleop.tracefile import IOThread, TraceWriter, read_trace, trace_path
+from teleop.stats import summary, write_json
+from teleop.tracefile import Checkpoint, IOThread, TraceWriter, read_trace, trace_path
 from teleop.warm import prime
 from teleop.zsession import add_zenoh_args, open_session, publisher, zenoh_config
 
@@ -51,12 +51,12 @@ STATUS_EVERY = 1000  # ticks between status messages (1 Hz at 1 kHz)
 EVENTS_IN_STATUS = 20  # the newest events in each status (and checkpoint), so a SIGKILL keeps them
 
 
-def publish_status(pub: zenoh.Publisher, io: IOThread, path: Path, doc: dict[str, Any]) -> None:
-    """A process's status, encoded once: on its topic, and (by the I/O thread) to ``path``,
-    the checkpoint a SIGKILL leaves."""
+def publish_status(pub: zenoh.Publisher, io: IOThread, checkpoint: Checkpoint, doc: dict[str, Any]) -> None:
+    """A process's status, encoded once: on its topic, and (by the I/O thread) into
+    ``checkpoint``, the file a SIGKILL leaves."""
     text = json.dumps(doc)
     pub.put(text)
-    io.submit(write_text, path, text)
+    io.submit(checkpoint.write, text)
 
 
 def add_common_args(p: argparse.ArgumentParser, default_mode: str) -> None:
@@ -143,6 +143,7 @@ class SideProcess:
         self.exit_code = 0
         out = args.out
         self.io = IOThread()
+        self.checkpoint = Checkpoint(out / f"{role}.status.json")
         rrd = None if args.no_rerun else out / f"{role}.rrd"
         self.log = LiveLog(role, self.run_id, rrd, None if args.no_rerun else args.rerun_url, mode="pump")
         on_batch = self._to_rerun if self.log.enabled else None
@@ -274,7 +275,7 @@ class SideProcess:
                 self.exit_code = 3
                 break
             if k % STATUS_EVERY == 0:  # in the slack too: after the tick's work is timed and sent
-                publish_status(status, self.io, self.args.out / f"{self.role}.status.json", self._status(t))
+                publish_status(status, self.io, self.checkpoint, self._status(t))
             else:
                 log.pump(t)  # at most one Rerun send, in the slack before the next deadline
             k += 1
@@ -381,6 +382,7 @@ class SideProcess:
             self.input.close()
         self.trace.close()
         self.rx_trace.close()
+        self.checkpoint.close()  # after the closes above: their sync ran any pending write
         self.log.close()
 
     def save(self) -> None:

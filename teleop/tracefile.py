@@ -18,6 +18,7 @@ which release the GIL.
 from __future__ import annotations
 
 import json
+import os
 import queue
 import threading
 from collections.abc import Callable, Sequence
@@ -52,6 +53,46 @@ class IOThread:
                 fn(*args)
             except Exception as err:  # a full disk is reported at the end, never a dead thread
                 self.errors.append(f"{getattr(fn, '__qualname__', fn)}: {type(err).__name__}: {err}")
+
+
+class Checkpoint:
+    """A small file rewritten in place once a second: the status a SIGKILL leaves behind.
+
+    Each ``write`` is one ``pwrite`` at offset 0, padded with spaces to the longest
+    text written so far, so the file never shrinks (a JSON reader ignores the
+    trailing blanks). Not ``stats.write_text``'s temporary file and rename: on
+    ext4 a rename over an existing file (as a truncation to zero) makes the kernel
+    allocate and write out the new file's data at once (``auto_da_alloc``), and
+    on this VM's non-preemptible kernel (``PREEMPT_NONE``) that write held off the
+    1 kHz loops a few milliseconds later, every second (measured: 5-7 of the 7-11
+    skipped periods of a 30 s run fell in the 15 ticks after a status; none with
+    the file left out). Overwriting blocks already allocated starts no such write.
+    A text within one page (a status is ~0.8 kB) is written whole even when the
+    process is killed meanwhile: the kernel checks for a fatal signal between
+    pages, not within one.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._fd: int | None = None
+        self._size = 0
+
+    def write(self, text: str) -> None:
+        data = text.encode("utf-8")
+        if self._fd is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        if len(data) < self._size:
+            data += b" " * (self._size - len(data))
+        n = os.pwrite(self._fd, data, 0)
+        if n != len(data):
+            raise OSError(f"{self.path}: short write ({n} of {len(data)} bytes)")
+        self._size = len(data)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 class TraceWriter:

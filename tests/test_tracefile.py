@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -12,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teleop.tracefile import IOThread, TraceWriter, read_trace
+from teleop.tracefile import Checkpoint, IOThread, TraceWriter, read_trace
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -80,3 +81,45 @@ def test_a_sigkilled_writer_loses_at_most_one_batch(tmp_path: Path) -> None:
     p.wait()
     k = read_trace(path)["k"]
     assert k.tolist() == list(range(1000))  # the 50 records of the unfinished batch are the loss
+
+
+def test_a_checkpoint_is_rewritten_in_place_and_always_reads_as_the_last_text(tmp_path: Path) -> None:
+    path = tmp_path / "side.status.json"
+    path.write_text(json.dumps({"old": "a leftover of an earlier run, longer than what follows" * 5}))
+    c = Checkpoint(path)
+    c.write(json.dumps({"ticks": 1000, "events": ["a", "b"]}))
+    inode = path.stat().st_ino
+    assert json.loads(path.read_text()) == {"ticks": 1000, "events": ["a", "b"]}  # the leftover is gone
+    long_size = path.stat().st_size
+    c.write(json.dumps({"ticks": 2000}))  # shorter: padded, the file never shrinks
+    assert json.loads(path.read_text()) == {"ticks": 2000}
+    assert path.stat().st_size == long_size
+    c.write(json.dumps({"ticks": 3000, "events": ["a much longer list of events"] * 4}))
+    assert json.loads(path.read_text())["ticks"] == 3000
+    assert path.stat().st_ino == inode  # rewritten, never replaced by a rename
+    assert not list(tmp_path.glob("*.tmp"))
+    c.close()
+    c.close()  # idempotent, as at every exit path
+
+
+def test_a_sigkilled_checkpoint_writer_leaves_a_whole_status(tmp_path: Path) -> None:
+    """Killed while it rewrites the file as fast as it can: the file holds one whole text."""
+    path = tmp_path / "side.status.json"
+    code = textwrap.dedent(f"""
+        import json
+        from pathlib import Path
+        from teleop.tracefile import Checkpoint
+        c = Checkpoint(Path({str(path)!r}))
+        k = 0
+        while True:
+            c.write(json.dumps({{"k": k, "events": ["x" * (k % 700)]}}))
+            if k == 1000:
+                print("writing", flush=True)
+            k += 1
+    """)
+    p = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "writing"
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    doc = json.loads(path.read_text())
+    assert doc["k"] > 1000 and doc["events"] == ["x" * (doc["k"] % 700)]
