@@ -90,7 +90,9 @@ def parser() -> argparse.ArgumentParser:
 class Direction:
     """One direction's impairment state and counters (owned by the loop thread)."""
 
-    def __init__(self, name: str, params: LinkParams, rng: np.random.Generator, out: Path, io: IOThread) -> None:
+    def __init__(
+        self, name: str, params: LinkParams, rng: np.random.Generator, out: Path, io: IOThread, log: LiveLog | None
+    ) -> None:  # fmt: skip
         self.name = name
         self.params = params
         self.model = LinkModel(params, delay_trace(params))
@@ -100,8 +102,21 @@ class Direction:
         self.duplicated = 0
         self.corrupted = 0
         self.dropped: Counter[str] = Counter()
-        self.fates = TraceWriter(trace_path(out, "channel", name), FATE_COLUMNS, io=io)
-        self.releases = TraceWriter(trace_path(out, "channel", f"release_{name}"), ("due_s", "error_s"), io=io)
+        self.log = log
+        self.fates = TraceWriter(trace_path(out, "channel", name), FATE_COLUMNS, io=io,
+                                 on_batch=self._fates_to_rerun if log else None)  # fmt: skip
+        self.releases = TraceWriter(trace_path(out, "channel", f"release_{name}"), ("due_s", "error_s"), io=io,
+                                    on_batch=self._releases_to_rerun if log else None)  # fmt: skip
+
+    def _fates_to_rerun(self, block: np.ndarray) -> None:
+        """A batch of fates (n, FATE_COLUMNS): each delivered packet's applied delay [s] at its arrival."""
+        sent = block[:, 3] == 0  # cause 0: delivered (a duplicate's copy has no fate record of its own)
+        if sent.any():
+            self.log.rows(self.name, block[sent, 1], block[sent, 2:3])
+
+    def _releases_to_rerun(self, block: np.ndarray) -> None:
+        """A batch of releases (n, 2): each packet's release error [us] at its due time."""
+        self.log.rows("release", block[:, 0], block[:, 1:2] * 1e6)
 
     def set_params(self, params: LinkParams) -> None:
         """Swap the parameters between two packets (one attribute store; the loop
@@ -123,17 +138,18 @@ class ChannelProcess:
         rng_m2s, rng_s2m = channel_rngs(args.seed)
         self.io = IOThread()
         self.checkpoint = Checkpoint(args.out / "channel.status.json")
+        self.log = LiveLog("channel", self.run_id, None if args.no_rerun else args.out / "channel.rrd",
+                           None if args.no_rerun else args.rerun_url)  # fmt: skip
+        log = self.log if self.log.enabled else None
         self.dirs = {
-            "m2s": Direction("m2s", self.cfg.channel.m2s, rng_m2s, args.out, self.io),
-            "s2m": Direction("s2m", self.cfg.channel.s2m, rng_s2m, args.out, self.io),
+            "m2s": Direction("m2s", self.cfg.channel.m2s, rng_m2s, args.out, self.io, log),
+            "s2m": Direction("s2m", self.cfg.channel.s2m, rng_s2m, args.out, self.io, log),
         }
         self.stop = threading.Event()
         self.t0: float | None = args.t0
         self.clock = RunClock(args.t0) if args.t0 is not None else None
         self.present: set[str] = set()
         self.events: list[dict[str, Any]] = []
-        self.log = LiveLog("channel", self.run_id, None if args.no_rerun else args.out / "channel.rrd",
-                           None if args.no_rerun else args.rerun_url, mode="pump")  # fmt: skip
         self.loop: ReleaseLoop | None = None
         self._origin_due = False
 
@@ -238,7 +254,6 @@ class ChannelProcess:
                 continue
             d.corrupted += dv.corrupted
             d.fates.append((seq, arrival, dv.delay, 0, int(dv.corrupted)))
-            self.log.row(direction, arrival, (dv.delay,))
         return out
 
     def run(self) -> int:
@@ -259,12 +274,10 @@ class ChannelProcess:
 
             def released(d: str, due: float, err: float) -> None:
                 self.dirs[d].releases.append((due, err))
-                log.row("release", due, (err * 1e6,))
 
             def idle(now: float) -> None:
                 if self._origin_due:
                     self._decide_origin(session)
-                log.pump(now)
                 if now >= next_status[0]:
                     next_status[0] = now + 1.0
                     publish_status(status, self.io, self.checkpoint, self._status())
@@ -358,7 +371,10 @@ class ChannelProcess:
 
     def save(self) -> None:
         """Stats JSON (the traces are already on disk but for their last batch); every exit path."""
-        write_json(self.args.out / "channel.json", self.results())
+        doc = self.results()  # its trace syncs hand their last rows to the log first
+        self.log.close()  # then the relay finishes the .rrd, and the log's counts are final
+        doc["rerun"] = {"dropped": self.log.dropped, "relay_error": self.log.relay_error}
+        write_json(self.args.out / "channel.json", doc)
 
 
 def _changed(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -202,7 +202,8 @@ def sweep_throughput(cfg: Config, runs: int = 60, duration: float = 20.0, naive:
 def startup_s(role: str, dt: float, rerun: bool = False) -> float | None:
     """Seconds from spawning a side process to its first tick (origin = spawn time); None
     when it did not tick within the 8 s it was given. ``rerun``: with its .rrd tee file
-    (Rerun imported and a sink opened), as in ``teleop run``; else ``--no-rerun``."""
+    (its Rerun relay started: it imports Rerun beside the side), as in ``teleop run``;
+    else ``--no-rerun``."""
     import subprocess
     import sys
     import tempfile

@@ -1,38 +1,54 @@
-"""Rerun layer for the live processes: the loop enqueues, batches go out in its slack.
+"""Rerun layer for the live processes: the loop only enqueues; Rerun runs elsewhere.
 
-The 1 kHz loop only calls ``row(table, t, values)`` (one ``SimpleQueue.put``,
-~1 us), or hands over a block of rows with ``rows``; every ``period`` seconds the queue is drained and sent as one
+The 1 kHz loop calls ``rows(table, t, block)`` (a block of trace rows), ``strip``
+or ``event``: one ``SimpleQueue.put`` each, ~1 us. Every ``period`` seconds a
+thread drains the queue, and a ``Recorder`` turns what it took into one
 ``send_columns`` per entity (a ``rr.log`` per scalar would cost 30-50 us each
-and most of a core). Who sends: in ``pump`` mode the loop itself calls
-``pump()`` after its tick's work, which performs at most one send (one
-entity, ~50 us) in the idle time before the next deadline; a logger *thread*
-instead (``thread`` mode, used by the event-driven channel) competes for the
-GIL and measurably stretched the 1 kHz ticks (work p99 ~700 us against ~400 us
-without Rerun on this 2-core machine). All processes of a run share the application id and
-the run id as recording id, so they land in one recording; only the master
-sends the blueprint and the recording properties. Every process tees to its
-own .rrd file (``FileSink``, no footer, so memory stays flat on long runs) so
-that nothing is lost when the viewer is late or absent. Rerun itself is
-imported only by a log that has a sink: a ``--no-rerun`` process never loads
-it (0.6-1.0 s of start-up on a 2 GHz Xeon).
+and most of a core).
+
+Where the ``Recorder`` runs is the mode. ``relay`` (the three real-time
+processes): in a child process, ``python -m teleop.rerun_relay``, which the
+draining thread feeds through a pipe (one pickled list per period). The
+real-time process then never imports Rerun (~0.9 s of its start-up on the
+2 GHz Xeon VM), never runs Rerun's Python in its GIL, and never hosts Rerun's
+threads, which would inherit its SCHED_FIFO priority and compete with the loop
+for the CPU. The child is not real-time, finishes on end of file, so a SIGKILLed
+process loses only what it had not yet handed over (at most one period and one
+trace batch), and is given 30 s to finish at ``close``. ``thread`` (the soak
+supervisor): in the draining thread itself.
+
+All processes of a run share the application id and the run id as recording
+id, so they land in one recording; only the master sends the blueprint and the
+recording properties. Every process tees to its own .rrd file (``FileSink``, no
+footer, so memory stays flat on long runs) so that nothing is lost when the
+viewer is late or absent. A log without a sink does nothing at all.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
+import pickle
 import queue
+import struct
+import subprocess
+import sys
 import threading
-from collections import defaultdict
-from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
 if TYPE_CHECKING:
-    import rerun.blueprint as rrb
+    from teleop.rerun_relay import Recorder
 
 APP_ID = "teleop"
 TIMELINE = "sim_time"
+FRAME = struct.Struct("<Q")  # a relay frame: its length, then a pickled list of queue items
+PIPE_BYTES = 1 << 20  # the relay pipe's buffer: ~2 s of a side's rows, so the child's start-up never blocks
+BACKLOG_BYTES = 64 << 20  # queued and not yet handed over: beyond this new items are dropped (counted)
+ITEM_BYTES = 200  # what a small item (a row, a strip, an event) is counted as
+FRAME_BYTES = 4 << 20  # at most this much per frame: a backlog is pickled a piece at a time, not under one GIL hold
 
 # Rerun's 2-D views put +y down (image convention); the arms are drawn with +y up
 # by negating y in the *drawings only* (the time series keep the true values).
@@ -52,177 +68,167 @@ class LiveLog:
     """One process's Rerun stream, fed from the control loop without blocking it."""
 
     def __init__(
-        self,
-        name: str,
-        run_id: str,
-        file: Path | None,
-        grpc_url: str | None,
-        period: float = 0.2,
-        mode: str = "thread",
-    ) -> None:
+        self, name: str, run_id: str, file: Path | None, grpc_url: str | None, period: float = 0.1,
+        mode: str = "relay",
+    ) -> None:  # fmt: skip
+        if mode not in ("relay", "thread"):
+            raise ValueError(f"LiveLog mode must be 'relay' or 'thread', got {mode!r}")
         self.name = name
+        self.mode = mode
         self.enabled = file is not None or bool(grpc_url)
-        self.rec: Any = None
-        if self.enabled:
-            import rerun as rr
-
-            self._rr = rr
-            self.rec = rr.RecordingStream(APP_ID, recording_id=run_id, send_properties=(name == "master"))
-            sinks: list = []
-            if file is not None:
-                file.parent.mkdir(parents=True, exist_ok=True)
-                sinks.append(rr.FileSink(str(file), write_footer=False))
-            if grpc_url:
-                sinks.append(rr.GrpcSink(grpc_url))
-            self.rec.set_sinks(*sinks)
-        self._tables: dict[str, Table] = {}
+        self.dropped = 0  # items not logged: the queue was full, or the relay had gone
+        self.relay_error: str | None = None
         self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self._backlog = 0  # bytes queued or being handed over (under _lock: several threads log)
+        self._lock = threading.Lock()
         self._period = period
         self._stop = threading.Event()
-        self.rows_logged = 0
+        self._recorder: Recorder | None = None
+        self._child: subprocess.Popen | None = None
+        if not self.enabled:
+            return
+        init = {"name": name, "run_id": run_id, "file": None if file is None else str(file), "grpc_url": grpc_url}
+        if mode == "thread":
+            from teleop.rerun_relay import Recorder
+
+            self._recorder = Recorder(**init)
+        else:
+            self._child = spawn_relay(init)
         self._thread = threading.Thread(target=self._run, name=f"rerun-{name}", daemon=True)
-        self._jobs: list = []  # pump mode: pending sends, one per pump() call
-        self._last = 0.0
-        self.mode = mode
-        if self.enabled and mode == "thread":
-            self._thread.start()
+        self._thread.start()
+
+    def _put(self, item: tuple, size: int = ITEM_BYTES) -> None:
+        if not self.enabled:
+            return
+        with self._lock:
+            if self._backlog + size > BACKLOG_BYTES or self.relay_error is not None:
+                self.dropped += 1  # a stuck or dead relay costs neither memory nor the loop's time
+                return
+            self._backlog += size
+        self._q.put((item, size))
 
     def table(self, key: str, layout: Table) -> None:
         """Declare a table of scalar rows; its series names are logged once, statically."""
-        self._tables[key] = layout
-        if self.enabled:
-            for entity, _, _, names in layout:
-                self.rec.log(entity, self._rr.SeriesLines(names=names), static=True)
-
-    def row(self, key: str, t: float, values: Sequence[float]) -> None:
-        if self.enabled:
-            self._q.put((key, t, values))
+        self._put(("__table__", 0.0, (key, layout)))
 
     def rows(self, key: str, t: np.ndarray, block: np.ndarray) -> None:
         """Many rows of a table at once: times ``t`` (n,) [s] and ``block`` (n, width)."""
-        if self.enabled:
-            self._q.put(("__rows__", 0.0, (key, t, block)))
+        self._put(("__rows__", 0.0, (key, t, block)), t.nbytes + block.nbytes)
 
     def strip(self, entity: str, t: float, points: list, color: tuple[int, int, int] = (200, 200, 200)) -> None:
         """A 2-D line strip (an arm) at run time ``t``."""
-        if self.enabled:
-            self._q.put(("__strip__", t, (entity, points, color)))
+        self._put(("__strip__", t, (entity, points, color)))
 
     def event(self, t: float, text: str, level: str = "INFO") -> None:
-        if self.enabled:
-            self._q.put(("__event__", t, (text, level)))
+        self._put(("__event__", t, (text, level)))
 
     def static_strip(self, entity: str, points: list, color: tuple[int, int, int], radius: float) -> None:
         """A 2-D line strip of task-space points [m] that does not change over the run."""
-        if self.enabled:
-            strip = self._rr.LineStrips2D([view_points(points)], colors=[color], radii=radius)
-            self.rec.log(entity, strip, static=True)
+        self._put(("__static_strip__", 0.0, (entity, [list(map(float, p)) for p in points], color, radius)))
 
     def send_side_blueprint(self) -> None:
         """The layout of a side's views (only the master sends it: one per recording)."""
-        if self.enabled:
-            self.rec.send_blueprint(side_blueprint())
+        self._put(("__blueprint__", 0.0, None))
 
-    def pump(self, now: float) -> None:
-        """Pump mode: do at most one piece of sending work; ``now`` is the caller's clock [s]."""
-        if not self.enabled:
-            return
-        if self._jobs:
-            self._jobs.pop()()
-        elif now - self._last >= self._period:
-            self._last = now
-            self._jobs = list(reversed(self._plan()))
-
-    def _drain(self) -> None:
-        for job in self._plan():
-            job()
-
-    def _plan(self) -> list:
-        """Take everything queued; return the sends to make, as closures."""
-        rows: dict[str, list] = defaultdict(list)  # a table is fed by ``row`` or by ``rows``, not both
-        blocks: dict[str, list] = defaultdict(list)
-        others = []
-        while True:
+    def _take(self) -> tuple[list[tuple], int]:
+        """Queued items, up to about FRAME_BYTES of them, and their size."""
+        items, size = [], 0
+        while size < FRAME_BYTES:
             try:
-                key, t, v = self._q.get_nowait()
+                item, n = self._q.get_nowait()
             except queue.Empty:
                 break
-            if key == "__rows__":
-                blocks[v[0]].append((v[1], v[2]))
-            elif key.startswith("__"):
-                others.append((key, t, v))
-            else:
-                rows[key].append((t, v))
-        for key, items in rows.items():
-            ts = np.fromiter((t for t, _ in items), dtype=float, count=len(items))
-            blocks[key].append((ts, np.array([v for _, v in items], dtype=float).reshape(len(items), -1)))
-        rec, rr = self.rec, self._rr
-        jobs = []
-        for key, pieces in blocks.items():
-            ts = np.concatenate([t for t, _ in pieces])
-            arr = np.concatenate([a for _, a in pieces])
-            idx = [rr.TimeColumn(TIMELINE, duration=ts)]
-            for entity, first, width, _ in self._tables[key]:
-                cols = arr[:, first : first + width]
-                jobs.append(
-                    lambda e=entity, i=idx, c=cols: rec.send_columns(
-                        e, indexes=i, columns=rr.Scalars.columns(scalars=c)
-                    )
-                )
-            self.rows_logged += len(ts)
-
-        def rest() -> None:
-            for key, t, v in others:
-                rec.set_time(TIMELINE, duration=t)
-                if key == "__strip__":
-                    entity, points, color = v
-                    rec.log(entity, rr.LineStrips2D([view_points(points)], radii=0.02, colors=[color]))
-                else:
-                    text, level = v
-                    rec.log(f"/{self.name}/events", rr.TextLog(text, level=level))
-
-        if others:
-            jobs.append(rest)
-        return jobs
+            items.append(item)
+            size += n
+        return items, size
 
     def _run(self) -> None:
-        while not self._stop.wait(self._period):
-            self._drain()
-        self._drain()
+        done = False
+        while not done:
+            done = self._stop.wait(self._period)
+            while True:
+                items, size = self._take()
+                if not items:
+                    break
+                try:
+                    self._hand_over(items)
+                finally:
+                    with self._lock:
+                        self._backlog -= size
 
-    def close(self) -> None:
-        """Flush everything queued, then the sinks. Safe to call twice."""
+    def _hand_over(self, items: list[tuple]) -> None:
+        if self.relay_error is not None:
+            with self._lock:
+                self.dropped += len(items)
+            return
+        try:
+            if self._recorder is not None:
+                self._recorder.apply(items)
+            else:
+                send_frame(self._child.stdin, items)
+        except Exception as err:  # never the thread: count what is lost, say why
+            with self._lock:
+                self.dropped += len(items)
+                if self._recorder is None and isinstance(err, (OSError, ValueError)):  # the relay died
+                    self.relay_error = f"Rerun relay gone ({type(err).__name__}: {err}); logging stops"
+            why = self.relay_error or f"{len(items)} items dropped: {type(err).__name__}: {err}"
+            print(f"[{self.name}] Rerun: {why}", file=sys.stderr, flush=True)
+
+    def close(self, timeout: float = 30.0) -> None:
+        """Hand over everything queued and let the recorder finish its sinks. Safe to call twice."""
         if not self.enabled:
             return
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=10.0)
-        for job in reversed(self._jobs):
-            job()
-        self._jobs = []
-        self._drain()
-        self.rec.flush()
-        self.rec.disconnect()
         self.enabled = False
+        self._stop.set()
+        self._thread.join(timeout=timeout)
+        if self._recorder is not None:
+            self._recorder.close()
+        if self._child is not None:
+            if self._thread.is_alive():  # stuck writing to a relay that does not read: end it
+                self._child.kill()
+                self._thread.join(timeout=timeout)
+            with contextlib.suppress(OSError):
+                self._child.stdin.close()
+            try:
+                self._child.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self._child.kill()
+                self._child.wait()
+                print(f"[{self.name}] Rerun relay did not finish in {timeout:.0f} s; killed", file=sys.stderr)
 
 
-def side_blueprint() -> rrb.Blueprint:
-    """Arms on the left; positions, forces, delays and loop timing on the right."""
-    import rerun.blueprint as rrb
+def spawn_relay(init: dict[str, Any]) -> subprocess.Popen:
+    """Start ``python -m teleop.rerun_relay`` and send it its sinks; its stderr is ours."""
+    root = str(Path(__file__).resolve().parents[1])
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+    # Its own session: a signal to our process group (a Ctrl-C) is for us; the relay ends at end of file.
+    child = subprocess.Popen([sys.executable, "-m", "teleop.rerun_relay"], stdin=subprocess.PIPE,
+                             stdout=subprocess.DEVNULL, env=env, start_new_session=True)  # fmt: skip
+    try:
+        import fcntl
 
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial2DView(origin="/arms", name="arms",
-                              visual_bounds=rrb.VisualBounds2D(x_range=[-1.0, 1.5], y_range=VIEW_Y_RANGE)),
-            rrb.Grid(
-                rrb.TimeSeriesView(origin="/x", name="task position [m]"),
-                rrb.TimeSeriesView(origin="/q", name="joint angle [rad]"),
-                rrb.TimeSeriesView(origin="/force", name="force [N]"),
-                rrb.TimeSeriesView(origin="/dob", name="DOB [N m]"),
-                rrb.TimeSeriesView(origin="/delay", name="one-way delay [s]"),
-                rrb.TimeSeriesView(origin="/passivity", name="channel port energy [J] and damper (tdpa)"),
-                rrb.TimeSeriesView(origin="/timing", name="loop timing [us]"),
-            ),
-            column_shares=[1, 2],
-        )
-    )  # fmt: skip
+        fcntl.fcntl(child.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+    except (ImportError, AttributeError, OSError):
+        pass  # the default 64 kB pipe: the draining thread, not the loop, waits if it fills
+    send_frame(child.stdin, [("__init__", 0.0, init)])
+    return child
+
+
+def send_frame(f: IO[bytes], items: list[tuple]) -> None:
+    data = pickle.dumps(items, protocol=5)
+    f.write(FRAME.pack(len(data)))
+    f.write(data)
+    f.flush()
+
+
+def read_frame(f: IO[bytes]) -> list[tuple] | None:
+    """The next frame's items, or None at end of file (a partial last frame is dropped)."""
+    head = f.read(FRAME.size)
+    if len(head) < FRAME.size:
+        return None
+    (n,) = FRAME.unpack(head)
+    data = f.read(n)
+    if len(data) < n:
+        return None
+    return pickle.loads(data)

@@ -41,7 +41,7 @@ from teleop.clock import RunClock, Ticker, drop_realtime, freeze_heap, set_realt
 from teleop.live_log import LiveLog
 from teleop.procmain import serve
 from teleop.stats import summary, write_json
-from teleop.tracefile import Checkpoint, IOThread, TraceWriter, read_trace, trace_path
+from teleop.tracefile import PAGE_BYTES, Checkpoint, IOThread, TraceWriter, read_trace, trace_path
 from teleop.warm import prime
 from teleop.zsession import add_zenoh_args, open_session, publisher, zenoh_config
 
@@ -53,8 +53,12 @@ EVENTS_IN_STATUS = 20  # the newest events in each status (and checkpoint), so a
 
 def publish_status(pub: zenoh.Publisher, io: IOThread, checkpoint: Checkpoint, doc: dict[str, Any]) -> None:
     """A process's status, encoded once: on its topic, and (by the I/O thread) into
-    ``checkpoint``, the file a SIGKILL leaves."""
-    text = json.dumps(doc)
+    ``checkpoint``, the file a SIGKILL leaves. Its oldest events are left out while it is
+    longer than one page, the most a SIGKILL cannot tear (``Checkpoint``)."""
+    text = json.dumps(doc)  # ASCII: as many bytes as characters
+    while len(text) > PAGE_BYTES and doc.get("events"):
+        doc["events"] = doc["events"][1:]
+        text = json.dumps(doc)
     pub.put(text)
     io.submit(checkpoint.write, text)
 
@@ -145,7 +149,7 @@ class SideProcess:
         self.io = IOThread()
         self.checkpoint = Checkpoint(out / f"{role}.status.json")
         rrd = None if args.no_rerun else out / f"{role}.rrd"
-        self.log = LiveLog(role, self.run_id, rrd, None if args.no_rerun else args.rerun_url, mode="pump")
+        self.log = LiveLog(role, self.run_id, rrd, None if args.no_rerun else args.rerun_url)
         on_batch = self._to_rerun if self.log.enabled else None
         self.trace = TraceWriter(trace_path(out, role, "ticks"), tick_columns(), io=self.io, on_batch=on_batch)
         self.rx_trace = TraceWriter(trace_path(out, role, "rx"), ("seq", "delay_s"), io=self.io)
@@ -274,10 +278,8 @@ class SideProcess:
                 self.note(f"diverged: {why}; stopping the loop (the arm is no longer driven)", "ERROR")
                 self.exit_code = 3
                 break
-            if k % STATUS_EVERY == 0:  # in the slack too: after the tick's work is timed and sent
+            if k % STATUS_EVERY == 0:  # in the slack: after the tick's work is timed and sent
                 publish_status(status, self.io, self.checkpoint, self._status(t))
-            else:
-                log.pump(t)  # at most one Rerun send, in the slack before the next deadline
             k += 1
 
     def _to_rerun(self, block: np.ndarray) -> None:
@@ -387,7 +389,10 @@ class SideProcess:
 
     def save(self) -> None:
         """Stats JSON (the traces are already on disk but for their last batch); every exit path."""
-        write_json(self.args.out / f"{self.role}.json", self.results())
+        doc = self.results()  # its trace syncs hand their last rows to the log first
+        self.log.close()  # then the relay finishes the .rrd, and the log's counts are final
+        doc["rerun"] = {"dropped": self.log.dropped, "relay_error": self.log.relay_error}
+        write_json(self.args.out / f"{self.role}.json", doc)
 
 
 def _row_columns() -> dict[str, int]:

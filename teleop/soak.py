@@ -92,8 +92,31 @@ def cpu_steal() -> tuple[int, int]:
     return (v[7] if len(v) > 7 else 0), sum(v[:8])
 
 
-def rss_mb(pid: int) -> float | None:
-    """Resident set size of a process [MB] (None once it is gone)."""
+def rss_mb(pid: int, children: dict[int, list[int]]) -> float | None:
+    """Resident set size of a process and of its children (a live process's Rerun relay) [MB];
+    None once the process is gone. ``children``: ``process_children()``."""
+    own = _vm_rss_mb(pid)
+    if own is None:
+        return None
+    return own + sum(_vm_rss_mb(k) or 0.0 for k in children.get(pid, ()))
+
+
+def process_children() -> dict[int, list[int]]:
+    """Parent pid -> its children's pids, from every /proc/PID/stat (once per sample: this
+    kernel has no /proc/PID/task/PID/children)."""
+    out: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat", encoding="ascii", errors="replace") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            out.setdefault(ppid, []).append(int(d))
+    return out
+
+
+def _vm_rss_mb(pid: int) -> float | None:
     try:
         with open(f"/proc/{pid}/status", encoding="ascii") as f:
             for line in f:
@@ -293,8 +316,9 @@ class Soak:
             if t >= next_rss:
                 next_rss = t + 1.0
                 self.machine.append((round(t, 3), round(probe_us(), 1), *cpu_steal()))
+                kids = process_children()
                 for inst in self.current.values():
-                    mb = rss_mb(inst.child.proc.pid) if inst.child.proc.poll() is None else None
+                    mb = rss_mb(inst.child.proc.pid, kids) if inst.child.proc.poll() is None else None
                     if mb is not None:
                         inst.rss.append((round(t, 3), round(mb, 2)))
             for name, inst in self.current.items():

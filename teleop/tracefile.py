@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 MAGIC = "teleop-trace-v1"
+PAGE_BYTES = 4096  # a Checkpoint text up to this long is never torn by a SIGKILL
 
 
 class IOThread:
@@ -67,9 +68,9 @@ class Checkpoint:
     1 kHz loops a few milliseconds later, every second (measured: 5-7 of the 7-11
     skipped periods of a 30 s run fell in the 15 ticks after a status; none with
     the file left out). Overwriting blocks already allocated starts no such write.
-    A text within one page (a status is ~0.8 kB) is written whole even when the
-    process is killed meanwhile: the kernel checks for a fatal signal between
-    pages, not within one.
+    A text within one page (PAGE_BYTES; a status is ~0.8 kB, and ``publish_status``
+    keeps it within one) is written whole even when the process is killed
+    meanwhile: the kernel checks for a fatal signal between pages, not within one.
     """
 
     def __init__(self, path: Path) -> None:

@@ -137,7 +137,7 @@ def test_a_killed_side_loses_at_most_the_last_batch_of_its_recording(tmp_path: P
     last = times[-1]
     lost = (killed_at - t0) - last
     print(f"killed side lost the last {lost * 1e3:.0f} ms of its recording")
-    assert 0.0 <= lost < 0.5, lost  # one 200 ms batch, plus Rerun's own buffering
+    assert 0.0 <= lost < 0.5, lost  # one 200 ms batch, plus one 0.1 s hand-over to the relay
     # and nothing missing before that: a lost batch would leave a 200-tick hole; the
     # overrun policy's skipped ticks leave holes of a few ms at most
     assert max(b - a for a, b in itertools.pairwise(times)) < 0.05

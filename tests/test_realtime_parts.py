@@ -152,3 +152,28 @@ def test_percentiles_are_numpys_bit_for_bit(n: int) -> None:
     assert all(np.isnan(percentiles(a, (50, 99))))
     s = summary(rng.normal(size=n))
     assert s["count"] == n and s["p50"] <= s["p99"] <= s["max"]
+
+
+def test_a_status_is_kept_within_one_page_on_its_topic_and_in_its_checkpoint(two_sessions, tmp_path) -> None:
+    """Twenty long events would make a status span pages, which a SIGKILL could tear: the
+    oldest are left out, the same text goes on the topic and into the file."""
+    from teleop.sideproc import publish_status
+    from teleop.tracefile import PAGE_BYTES, Checkpoint, IOThread
+
+    a, b = two_sessions
+    got: list[str] = []
+    sub = b.declare_subscriber("teleop/r1/status/slave", lambda s: got.append(s.payload.to_string()))
+    time.sleep(0.5)
+    events = [{"t": float(i), "level": "WARN", "text": f"event {i}: " + "x" * 400} for i in range(20)]
+    io, checkpoint = IOThread(), Checkpoint(tmp_path / "slave.status.json")
+    publish_status(a.declare_publisher("teleop/r1/status/slave"), io, checkpoint, {"ticks": 7, "events": events})
+    io.sync()
+    deadline = time.monotonic() + 5
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.05)
+    sub.undeclare()
+    assert got and len(got[0]) <= PAGE_BYTES
+    doc = json.loads(got[0])
+    assert doc["ticks"] == 7 and 0 < len(doc["events"]) < 20
+    assert doc["events"] == events[-len(doc["events"]) :]  # the newest kept, in order
+    assert json.loads((tmp_path / "slave.status.json").read_text()) == doc

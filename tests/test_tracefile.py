@@ -112,7 +112,7 @@ def test_a_sigkilled_checkpoint_writer_leaves_a_whole_status(tmp_path: Path) -> 
         c = Checkpoint(Path({str(path)!r}))
         k = 0
         while True:
-            c.write(json.dumps({{"k": k, "events": ["x" * (k % 700)]}}))
+            c.write(json.dumps({{"k": k, "events": ["x" * (k * 37 % 4000)]}}))  # up to one page
             if k == 1000:
                 print("writing", flush=True)
             k += 1
@@ -122,4 +122,4 @@ def test_a_sigkilled_checkpoint_writer_leaves_a_whole_status(tmp_path: Path) -> 
     os.kill(p.pid, signal.SIGKILL)
     p.wait()
     doc = json.loads(path.read_text())
-    assert doc["k"] > 1000 and doc["events"] == ["x" * (doc["k"] % 700)]
+    assert doc["k"] > 1000 and doc["events"] == ["x" * (doc["k"] * 37 % 4000)]
