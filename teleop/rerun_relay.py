@@ -26,6 +26,10 @@ from teleop.live_log import APP_ID, TIMELINE, VIEW_Y_RANGE, Table, read_frame, v
 if TYPE_CHECKING:
     import rerun.blueprint as rrb
 
+# The relay is a run's least urgent work: its ~1 s import of Rerun must not slow its side's
+# own start-up on a 2-core machine, and later it only has to keep up, not be on time.
+RELAY_NICE = 10
+
 
 class Recorder:
     """The Rerun calls: one ``RecordingStream`` with its sinks, fed the queue's items."""
@@ -142,6 +146,7 @@ def main() -> int:
         if os.sched_getscheduler(0) != os.SCHED_OTHER:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         os.sched_setaffinity(0, range(os.cpu_count() or 1))
+        os.nice(RELAY_NICE)
     except (OSError, AttributeError):
         pass
     f = sys.stdin.buffer
