@@ -239,6 +239,7 @@ class SideProcess:
         if k > 0:
             self.note(f"joined late: first tick {k} (t = {k * dt:.3f} s); the arm starts from q0 there", "WARN")
         trace, rx_trace, rx_lock = self.trace, self.rx_trace, self.rx_lock
+        status_due = -(-k // STATUS_EVERY) * STATUS_EVERY  # the first tick index k % 1000 == 0 from here
         vmax, emax = self.cfg.sim.max_joint_speed, self.cfg.sim.max_task_error
         arm = (self.cfg.master.arm if self.role == "master" else self.cfg.slave.arm).k
         color = (40, 90, 220) if self.role == "master" else (230, 230, 230)
@@ -278,8 +279,9 @@ class SideProcess:
                 self.note(f"diverged: {why}; stopping the loop (the arm is no longer driven)", "ERROR")
                 self.exit_code = 3
                 break
-            if k % STATUS_EVERY == 0:  # in the slack: after the tick's work is timed and sent
+            if k >= status_due:  # in the slack: after the tick's work is timed and sent
                 publish_status(status, self.io, self.checkpoint, self._status(t))
+                status_due = (k // STATUS_EVERY + 1) * STATUS_EVERY  # a skipped k % 1000 == 0 must not skip a second
             k += 1
 
     def _to_rerun(self, block: np.ndarray) -> None:
