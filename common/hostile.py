@@ -18,6 +18,7 @@ import numpy as np
 from common.codec import KIND_MASTER, KIND_SLAVE, SIZE, VERSION, StateMsg, encode
 
 STALE_S = 20.0  # a hostile "stale" packet is at least this old [s] (beyond the receivers' max_age)
+NON_FINITE_AHEAD_S = 0.5  # a hostile "non_finite" packet's send time ahead of now [s] (< max_ahead, 1 s)
 # Reasons a receiver reports for these packets (``stale``: a sequence number far in the past,
 # which a receiver that has heard its peer rejects; only crafted once t > STALE_S).
 REASONS = ("truncated", "oversized", "bad_magic", "bad_version", "bad_checksum", "bad_kind", "non_finite",
@@ -53,8 +54,14 @@ def craft(reason: str, rng: np.random.Generator, kind: int, tag: int, t: float, 
     if reason == "bad_kind":
         return _recrc(good[:3] + bytes([int(rng.integers(3, 256))]) + good[4:])
     if reason == "non_finite":
+        # Its NaN is in the payload, which a receiver decodes only for a packet newer than its
+        # newest: stamped NON_FINITE_AHEAD_S ahead (within max_ahead), it is not superseded by a
+        # genuine packet even when a starved sender puts it late (seen: 3 of ~3,000 in a soak).
+        ahead = round(NON_FINITE_AHEAD_S / dt)
+        fresh = msg(s=seq + ahead, ts=(seq + ahead) * dt)
         i = 24 + 8 * int(rng.integers(0, (SIZE - 28) // 8))  # any f64 of the payload
-        return _recrc(good[:i] + struct.pack("<d", [np.nan, np.inf, -np.inf][int(rng.integers(0, 3))]) + good[i + 8 :])
+        bad = struct.pack("<d", [np.nan, np.inf, -np.inf][int(rng.integers(0, 3))])
+        return _recrc(fresh[:i] + bad + fresh[i + 8 :])
     if reason == "foreign_run":
         return msg(tg=tag ^ int(rng.integers(1, 1 << 32)))  # any other run's tag
     if reason == "wrong_kind":

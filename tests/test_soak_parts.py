@@ -129,3 +129,17 @@ def test_ticks_skipped_across_a_phase_edge_are_counted_in_both_phases() -> None:
     # before an instance's first tick and after its last, nothing is counted as skipped
     late = _side_row(sides, "master", Slot(2, None, 1.5, 2.5), 1e-3)
     assert (late["ticks"], late["skipped"]) == (500, 0)
+
+
+def test_a_non_finite_packet_put_late_is_still_rejected_as_non_finite() -> None:
+    """A starved supervisor crafts at t = 30.2 s and puts it after a genuine packet of t = 30.3 s
+    was accepted: the NaN is in the payload, which only a packet newer than the newest is
+    decoded for, so it must not be superseded (soak: 3 of ~3,000 were counted as stale)."""
+    rng = np.random.default_rng(1)
+    tag = run_tag("soak")
+    z = (0.0, 0.0)
+    for _ in range(50):
+        rx = Receiver(KIND_MASTER, tag, 1e-3)
+        assert rx.offer(encode(StateMsg(KIND_MASTER, 30_300, 30.3, z, z, z, z, z, z, z, tag)), 30.35)
+        assert not rx.offer(craft("non_finite", rng, KIND_MASTER, tag, 30.2, 1e-3), 30.35)
+        assert rx.rejected == {"non_finite": 1} and rx.latest.seq == 30_300
