@@ -42,9 +42,9 @@ from common.metrics import delay_stats
 from teleop import origin, topics
 from teleop.clock import RunClock, drop_realtime, freeze_heap, set_realtime
 from teleop.live_log import LiveLog
-from teleop.procmain import serve
+from teleop.procmain import save_stats, serve
 from teleop.sideproc import EVENTS_IN_STATUS, add_common_args, publish_status
-from teleop.stats import summary, write_json
+from teleop.stats import summary
 from teleop.tracefile import Checkpoint, IOThread, TraceWriter, read_trace, trace_path
 from teleop.zsession import open_session, publisher, zenoh_config
 
@@ -53,6 +53,7 @@ DIRECTIONS = ("m2s", "s2m")
 # ``cause`` column of the fate traces: 0 delivered, else the index of the drop cause in CAUSES.
 PROBE_ROUNDS = 3  # origin queries (0.3 s each) before a channel whose sides are up fixes a new origin
 FATE_COLUMNS = ("seq", "arrival_s", "delay_s", "cause", "corrupted")
+DELIVERED = CAUSES.index("delivered")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -110,7 +111,7 @@ class Direction:
 
     def _fates_to_rerun(self, block: np.ndarray) -> None:
         """A batch of fates (n, FATE_COLUMNS): each delivered packet's applied delay [s] at its arrival."""
-        sent = block[:, 3] == 0  # cause 0: delivered (a duplicate's copy has no fate record of its own)
+        sent = block[:, FATE_COLUMNS.index("cause")] == DELIVERED  # a duplicate's copy has no fate record of its own
         if sent.any():
             self.log.rows(self.name, block[sent, 1], block[sent, 2:3])
 
@@ -371,10 +372,7 @@ class ChannelProcess:
 
     def save(self) -> None:
         """Stats JSON (the traces are already on disk but for their last batch); every exit path."""
-        doc = self.results()  # its trace syncs hand their last rows to the log first
-        self.log.close()  # then the relay finishes the .rrd, and the log's counts are final
-        doc["rerun"] = {"dropped": self.log.dropped, "relay_error": self.log.relay_error}
-        write_json(self.args.out / "channel.json", doc)
+        save_stats(self.args.out / "channel.json", self.results, self.log)
 
 
 def _changed(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> dict[str, Any]:

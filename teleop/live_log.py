@@ -74,7 +74,6 @@ class LiveLog:
         if mode not in ("relay", "thread"):
             raise ValueError(f"LiveLog mode must be 'relay' or 'thread', got {mode!r}")
         self.name = name
-        self.mode = mode
         self.enabled = file is not None or bool(grpc_url)
         self.dropped = 0  # items not logged: the queue was full, or the relay had gone
         self.relay_error: str | None = None

@@ -6,11 +6,14 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from typing import Protocol
+from pathlib import Path
+from typing import Any, Protocol
 
 import zenoh
 
 from common.config import ConfigError
+from teleop.live_log import LiveLog
+from teleop.stats import write_json
 
 
 class Process(Protocol):
@@ -21,6 +24,16 @@ class Process(Protocol):
     def save(self) -> None: ...
 
     def close(self) -> None: ...
+
+
+def save_stats(path: Path, results: Callable[[], dict[str, Any]], log: LiveLog) -> None:
+    """A process's stats JSON at ``path``, with what its Rerun log lost (``rerun``: dropped
+    items, relay error). ``results`` runs first (its trace syncs hand their last rows to the
+    log), then the log is closed (the relay finishes the .rrd), so those counts are final."""
+    doc = results()
+    log.close()
+    doc["rerun"] = {"dropped": log.dropped, "relay_error": log.relay_error}
+    write_json(path, doc)
 
 
 def serve(name: str, make: Callable[[], Process], switch_interval_us: float) -> int:

@@ -39,8 +39,8 @@ from common.side import LOG_COLUMNS, ROW_WIDTH, Role, divergence_reason
 from teleop import opinput, origin, topics
 from teleop.clock import RunClock, Ticker, drop_realtime, freeze_heap, set_realtime
 from teleop.live_log import LiveLog
-from teleop.procmain import serve
-from teleop.stats import summary, write_json
+from teleop.procmain import save_stats, serve
+from teleop.stats import summary
 from teleop.tracefile import PAGE_BYTES, Checkpoint, IOThread, TraceWriter, read_trace, trace_path
 from teleop.warm import prime
 from teleop.zsession import add_zenoh_args, open_session, publisher, zenoh_config
@@ -391,10 +391,7 @@ class SideProcess:
 
     def save(self) -> None:
         """Stats JSON (the traces are already on disk but for their last batch); every exit path."""
-        doc = self.results()  # its trace syncs hand their last rows to the log first
-        self.log.close()  # then the relay finishes the .rrd, and the log's counts are final
-        doc["rerun"] = {"dropped": self.log.dropped, "relay_error": self.log.relay_error}
-        write_json(self.args.out / f"{self.role}.json", doc)
+        save_stats(self.args.out / f"{self.role}.json", self.results, self.log)
 
 
 def _row_columns() -> dict[str, int]:

@@ -44,12 +44,7 @@ def summary(values: Sequence[float] | np.ndarray) -> dict[str, float | int | Non
 
 def write_json(path: Path, doc: dict[str, Any]) -> None:
     """Write atomically: a reader never sees half a file, even if we are killed mid-write."""
-    write_text(path, json.dumps(doc, indent=2) + "\n")
-
-
-def write_text(path: Path, text: str) -> None:
-    """``write_json``'s atomic write of text already encoded (a status a loop has sent)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
+    tmp.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     os.replace(tmp, path)

@@ -61,7 +61,7 @@ class Checkpoint:
 
     Each ``write`` is one ``pwrite`` at offset 0, padded with spaces to the longest
     text written so far, so the file never shrinks (a JSON reader ignores the
-    trailing blanks). Not ``stats.write_text``'s temporary file and rename: on
+    trailing blanks). Not ``stats.write_json``'s temporary file and rename: on
     ext4 a rename over an existing file (as a truncation to zero) makes the kernel
     allocate and write out the new file's data at once (``auto_da_alloc``), and
     on this VM's non-preemptible kernel (``PREEMPT_NONE``) that write held off the
