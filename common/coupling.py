@@ -183,10 +183,6 @@ def remote_of(m: StateMsg) -> Remote:
     return Remote(m.q, m.x, m.dx, m.ddx, m.f_meas, m.f_est, m.wave, m.energy)
 
 
-_Z = (0.0, 0.0)
-NO_REMOTE = Remote(_Z, _Z, _Z, _Z, _Z, _Z, _Z, _Z)
-
-
 class Coupled(NamedTuple):
     """One side's share of the coupling at one tick."""
 
@@ -229,6 +225,7 @@ def coupling_state(x0: Vec2) -> np.ndarray:
 
 @kernel(inline=True)
 def no_remote() -> Remote:
+    """What a side's coupling reads when it has no remote state: zeros (ignored unless ``has_remote``)."""
     z = (0.0, 0.0)
     return Remote(z, z, z, z, z, z, z, z)
 

@@ -22,7 +22,7 @@ import numpy as np
 from common.arm import Vec2
 from common.codec import KIND_MASTER, KIND_SLAVE, N_FIELDS, Packet, StateMsg
 from common.controller import ControllerParams
-from common.coupling import COUPLING_STATE, NO_REMOTE, CouplingParams, Remote, remote_of, set_operator_input
+from common.coupling import COUPLING_STATE, CouplingParams, Remote, no_remote, remote_of, set_operator_input
 from common.jit import entry, handle
 from common.safety import RECOVERED_EVENT, TRIPPED_EVENT, Watchdog
 from common.scenario import DesiredPath
@@ -150,7 +150,7 @@ class Side:
         watchdog trips when nothing newer arrived for ``safety.watchdog_s``.
         """
         if remote is None:
-            has, r, r_t, at = False, NO_REMOTE, 0.0, 0.0
+            has, r, r_t, at = False, no_remote(), 0.0, 0.0
         else:
             has, r, r_t = True, remote_of(remote), remote.t
             at = remote.t if arrived is None else arrived
