@@ -49,6 +49,7 @@ from common.jit import entry
 from common.lockstep import LANES, make_sides, simulate, simulate_lanes
 from common.side import LOG_WIDTH, ROW_WIDTH, SideK, SideState, side_advance, side_control
 from common.stepwise import simulate_stepwise
+from teleop.hostinfo import host_facts
 from teleop.simcmd import ALL
 
 CHUNK = 100  # ticks per timed chunk of the compiled loop
@@ -245,7 +246,12 @@ def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, 
 
     warm(cfg)
     doc: dict[str, Any] = {
-        "machine": {"python": platform.python_version(), "cpu": platform.machine(), "cores": os.cpu_count()},
+        "machine": {
+            "python": platform.python_version(),
+            "cpu": platform.machine(),
+            "cores": os.cpu_count(),
+            "host": host_facts(),
+        },
         "step_cost": {c: _step_costs(cfg, c, steps) for c in ALL},
         "offline": {
             "compiled": realtime_factor(cfg, "anfis-dob", duration, repeats),

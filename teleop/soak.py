@@ -34,6 +34,7 @@ from common.config import Config, ConfigError
 from common.hostile import REASONS, STALE_S, craft
 from common.soak import Action, Profile, Slot, load_profile, schedule
 from teleop import runner, topics
+from teleop.hostinfo import host_facts
 from teleop.live_log import LiveLog
 from teleop.runner import Child, Launch
 from teleop.stats import write_json
@@ -206,6 +207,7 @@ class Soak:
         self.failure: str | None = None
         self.rng = np.random.default_rng([args.seed, 0x50A4])
         self.machine: list[tuple[float, float, int, int]] = []  # (t, probe [us], steal, total jiffies)
+        self.host = host_facts()  # CPU, kernel, preemption model: what the timing figures depend on
         off = launch.common.count("--no-rerun") > 0
         url = (
             None
@@ -348,7 +350,7 @@ class Soak:
                 "profile_text": self.profile_text,
                 "instances": [i.describe() | {"rel_out": os.path.relpath(i.out, self.out)} for i in self.instances],
                 "hostile_sent": self.hostile_sent,
-                "machine": self.machine, "events": self.events}  # fmt: skip
+                "machine": self.machine, "host": self.host, "events": self.events}  # fmt: skip
 
     def is_up(self, name: str) -> bool:
         """Whether the current instance of ``name`` runs and has published a status since it started."""

@@ -305,6 +305,7 @@ def judge(soak: Soak, slots: list[Slot], interrupted: bool) -> dict[str, Any]:
         "instances": [i.describe() for i in soak.instances],
         "events": soak.events,
         "machine_samples": soak.machine,
+        "host": getattr(soak, "host", None),
     }
 
 
@@ -492,7 +493,7 @@ def rejudge(out: Path, profile: Path | None) -> int:
         insts.append(i)
     soak = SimpleNamespace(cfg=cfg, profile=prof, run_id=st["run_id"], failure=st["failure"], instances=insts,
                            hostile_sent=st["hostile_sent"], machine=[tuple(x) for x in st["machine"]],
-                           events=st["events"], args=SimpleNamespace(**a))  # fmt: skip
+                           host=st.get("host"), events=st["events"], args=SimpleNamespace(**a))  # fmt: skip
     slots, _ = schedule(prof, a["duration"])
     doc = judge(soak, slots, st["interrupted"])  # type: ignore[arg-type]
     write_json(out / "soak.json", doc)

@@ -38,6 +38,7 @@ def test_the_default_soak_holds_every_invariant_but_timing_which_is_reported(def
     functional = [v for v in doc["violations"] if not any(t in v for t in TIMING)]
     assert functional == [], functional
     assert len(doc["phases"]) == 9 and doc["duration_s"] == 60.0
+    assert doc["host"]["kernel"] == os.uname().release and doc["host"]["cores"] == os.cpu_count()  # what timing ran on
     for p in doc["phases"]:
         m, s = p["master"]["lateness_us"]["p99"], p["slave"]["lateness_us"]["p99"]
         ovr = f"{p['master']['overruns']}/{p['slave']['overruns']}"
