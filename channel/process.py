@@ -50,9 +50,10 @@ from teleop.zsession import open_session, publisher, zenoh_config
 
 _SEQ = struct.Struct("<Q")
 DIRECTIONS = ("m2s", "s2m")
-# ``cause`` column of the fate traces: 0 delivered, else the index of the drop cause in CAUSES.
 PROBE_ROUNDS = 3  # origin queries (0.3 s each) before a channel whose sides are up fixes a new origin
+# The fate traces' columns; ``cause`` is an index into CAUSES: DELIVERED, else the drop cause.
 FATE_COLUMNS = ("seq", "arrival_s", "delay_s", "cause", "corrupted")
+ARRIVAL_COL, DELAY_COL, CAUSE_COL = (FATE_COLUMNS.index(c) for c in ("arrival_s", "delay_s", "cause"))
 DELIVERED = CAUSES.index("delivered")
 
 
@@ -111,9 +112,9 @@ class Direction:
 
     def _fates_to_rerun(self, block: np.ndarray) -> None:
         """A batch of fates (n, FATE_COLUMNS): each delivered packet's applied delay [s] at its arrival."""
-        sent = block[:, FATE_COLUMNS.index("cause")] == DELIVERED  # a duplicate's copy has no fate record of its own
+        sent = block[:, CAUSE_COL] == DELIVERED  # a duplicate's copy has no fate record of its own
         if sent.any():
-            self.log.rows(self.name, block[sent, 1], block[sent, 2:3])
+            self.log.rows(self.name, block[sent, ARRIVAL_COL], block[sent, DELAY_COL : DELAY_COL + 1])
 
     def _releases_to_rerun(self, block: np.ndarray) -> None:
         """A batch of releases (n, 2): each packet's release error [us] at its due time."""
@@ -254,7 +255,7 @@ class ChannelProcess:
                 d.duplicated += 1
                 continue
             d.corrupted += dv.corrupted
-            d.fates.append((seq, arrival, dv.delay, 0, int(dv.corrupted)))
+            d.fates.append((seq, arrival, dv.delay, DELIVERED, int(dv.corrupted)))
         return out
 
     def run(self) -> int:
@@ -334,7 +335,7 @@ class ChannelProcess:
             d.fates.sync()
             d.releases.sync()
             fates, rel = read_trace(d.fates.path), read_trace(d.releases.path)
-            delays = np.asarray(fates["delay_s"])[np.asarray(fates["cause"]) == 0]
+            delays = np.asarray(fates["delay_s"])[np.asarray(fates["cause"]) == DELIVERED]
             errors.append(np.asarray(rel["error_s"]))
             dirs[name] = {
                 "in": d.received,
@@ -393,7 +394,7 @@ def load_channel_trace(out: Path) -> dict[str, np.ndarray]:
     arrays: dict[str, np.ndarray] = {}
     for d in DIRECTIONS:
         f = read_trace(trace_path(out, "channel", d))
-        ok = np.asarray(f["cause"]) == 0
+        ok = np.asarray(f["cause"]) == DELIVERED
         arrays[f"{d}_seq"] = np.asarray(f["seq"])[ok].astype(np.int64)
         arrays[f"{d}_arrival"] = np.asarray(f["arrival_s"])[ok]
         arrays[f"{d}_delay"] = np.asarray(f["delay_s"])[ok]

@@ -269,6 +269,11 @@ def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, 
         print(json.dumps(doc, indent=2))
         return 0
     m = doc["machine"]
+    h, pre = m["host"], m["host"]["preemption"]
+    print(
+        f"host: {h['cpu']}, {h['cores']} cores, kernel {h['kernel']}, preemption {pre['model']} "
+        f"(from {pre['source']}{', dynamic' if pre['dynamic'] else ''}), cpuidle {h['cpuidle_driver']}"
+    )
     print(f"per-side step cost (control + plant) [us], python {m['python']}, {m['cores']} cores; "
           f"median / p99 over {steps} steps")  # fmt: skip
     print(f"{'controller':<10} {'side':<7} {'kernel':>15} {'process':>15} {'naive':>15} {'naive/kernel':>13}")

@@ -22,26 +22,44 @@ MODELS = {"PREEMPT_NONE": "none", "PREEMPT_VOLUNTARY": "voluntary", "PREEMPT": "
           "PREEMPT_LAZY": "lazy", "PREEMPT_RT": "rt"}  # fmt: skip
 
 
-def preemption_from(config: str | None, cmdline: str, debugfs: str | None) -> dict[str, Any]:
+DYNAMIC_MODES = ("none", "voluntary", "full", "lazy")  # what ``preempt=`` and debugfs can choose
+
+
+def preemption_from(config: str | None, cmdline: str, debugfs: str | None, uname_version: str = "") -> dict[str, Any]:
     """The preemption model from the kernel's build config text (``/proc/config.gz``), its command
-    line and debugfs's ``sched/preempt`` (the model in use in parentheses); each may be missing.
-    ``model`` is None when nothing tells; ``source`` says which one did."""
+    line, debugfs's ``sched/preempt`` (the model in use in parentheses) and, without a config,
+    ``uname -v``; each may be missing. ``model`` is None when nothing tells; ``source`` says
+    which one did. An RT kernel stays ``rt`` whatever dynamic mode it runs (``mode``)."""
     built: str | None = None
     dynamic = False
+    source = None
     if config is not None:
         on = {m.group(1) for m in re.finditer(r"^CONFIG_(\w+)=y$", config, re.M)}
         dynamic = "PREEMPT_DYNAMIC" in on
         for key in ("PREEMPT_RT", "PREEMPT_LAZY", "PREEMPT", "PREEMPT_VOLUNTARY", "PREEMPT_NONE"):
             if key in on:
-                built = MODELS[key]
+                built, source = MODELS[key], "build config"
                 break
-    out: dict[str, Any] = {"model": built, "source": "build config" if built else None, "dynamic": dynamic}
-    boot = re.search(r"(?:^|\s)preempt=(\w+)", cmdline)
+    elif uname_version:  # e.g. "#1 SMP PREEMPT_DYNAMIC ...": flags, not always the model
+        dynamic = "PREEMPT_DYNAMIC" in uname_version
+        if "PREEMPT_RT" in uname_version:
+            built, source = "rt", "uname"
+        elif re.search(r"\bPREEMPT\b", uname_version):
+            built, source = "full", "uname"
+    mode, mode_source = None, None
+    kernel_args = cmdline.split(" -- ")[0]  # what follows " -- " goes to init
+    boot = [v for v in re.findall(r"(?:^|\s)preempt=(\w+)", kernel_args) if v in DYNAMIC_MODES]
     if boot and dynamic:
-        out |= {"model": boot.group(1), "source": "kernel command line"}
+        mode, mode_source = boot[-1], "kernel command line"  # the kernel takes the last one
     live = re.search(r"\((\w+)\)", debugfs or "")
     if live:
-        out |= {"model": live.group(1), "source": "debugfs", "dynamic": True}
+        mode, mode_source, dynamic = live.group(1), "debugfs", True
+    out: dict[str, Any] = {"model": built, "source": source, "dynamic": dynamic}
+    if mode is not None:
+        if built == "rt":
+            out["mode"] = mode
+        else:
+            out |= {"model": mode, "source": mode_source}
     return out
 
 
@@ -64,12 +82,13 @@ def _cpu_model() -> str | None:
 def host_facts() -> dict[str, Any]:
     """CPU model and count, kernel release, preemption model, cpuidle driver, Python version."""
     idle = _read("/sys/devices/system/cpu/cpuidle/current_driver")
-    config, cmdline = _read("/proc/config.gz"), _read("/proc/cmdline") or ""
+    config = _read("/proc/config.gz") or _read(f"/boot/config-{platform.release()}")
+    cmdline = _read("/proc/cmdline") or ""
     return {
         "cpu": _cpu_model(),
         "cores": os.cpu_count(),
         "kernel": platform.release(),
-        "preemption": preemption_from(config, cmdline, _read("/sys/kernel/debug/sched/preempt")),
+        "preemption": preemption_from(config, cmdline, _read("/sys/kernel/debug/sched/preempt"), platform.version()),
         "cpuidle_driver": None if idle is None else idle.strip(),
         "python": platform.python_version(),
     }

@@ -305,7 +305,7 @@ def judge(soak: Soak, slots: list[Slot], interrupted: bool) -> dict[str, Any]:
         "instances": [i.describe() for i in soak.instances],
         "events": soak.events,
         "machine_samples": soak.machine,
-        "host": getattr(soak, "host", None),
+        "host": soak.host,
     }
 
 

@@ -35,3 +35,22 @@ def test_this_hosts_facts() -> None:
     assert h["kernel"] == os.uname().release and h["cores"] == os.cpu_count()
     assert h["python"] == platform.python_version()
     assert h["preemption"]["model"] in (None, "none", "voluntary", "full", "lazy", "rt")
+
+
+def test_an_rt_kernel_stays_rt_whatever_dynamic_mode_it_runs() -> None:
+    rt = "CONFIG_PREEMPT=y\nCONFIG_PREEMPT_RT=y\nCONFIG_PREEMPT_DYNAMIC=y\n"
+    got = preemption_from(rt, "preempt=lazy", "full (lazy)\n")
+    assert got["model"] == "rt" and got["mode"] == "lazy" and got["dynamic"]
+
+
+def test_the_command_line_is_read_as_the_kernel_reads_it() -> None:
+    assert preemption_from(NONE_DYNAMIC, "preempt=foo", None)["model"] == "none"  # unknown: the default stays
+    assert preemption_from(NONE_DYNAMIC, "preempt=voluntary preempt=full", None)["model"] == "full"  # the last
+    assert preemption_from(NONE_DYNAMIC, "quiet -- preempt=full", None)["model"] == "none"  # init's, not the kernel's
+
+
+def test_without_a_config_uname_tells_what_it_can() -> None:
+    assert preemption_from(None, "", None, "#1 SMP PREEMPT_RT Mon Jan 1") == {"model": "rt", "source": "uname",
+                                                                            "dynamic": False}  # fmt: skip
+    assert preemption_from(None, "", None, "#1 SMP PREEMPT_DYNAMIC Mon")["model"] is None  # dynamic, model unknown
+    assert preemption_from(None, "preempt=full", None, "#1 SMP PREEMPT_DYNAMIC Mon")["model"] == "full"
