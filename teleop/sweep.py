@@ -303,9 +303,12 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
     todo = [r for r in grid if not _path(out, r).exists()]
     print(f"teleop sweep: {len(grid)} runs ({len({r.cell for r in grid})} cells x {len(seeds)} seeds, "
           f"{cfg.sim.duration:g} s each); {len(grid) - len(todo)} already done", flush=True)  # fmt: skip
-    t0 = time.monotonic()
+    warm_s = 0.0
     if todo and args.executor == "local":
-        warm(cfg)  # compiled once here; the forked workers inherit the machine code
+        warm_s = warm(cfg)  # compiled once here; the forked workers inherit the machine code
+        if warm_s > 2.0:
+            print(f"teleop sweep: kernels compiled in {warm_s:.1f} s (cached for later runs)", flush=True)
+    t0 = time.monotonic()
     try:
         execute(cfg, axes, todo, out, args, Progress(len(grid), len(grid) - len(todo)))
     except KeyboardInterrupt:
@@ -321,7 +324,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
     cells = summarize(rows, axes)
     sim_s = len(todo) * cfg.sim.duration
     rate = sim_s / wall if wall else None
-    write_json(out / "summary.json", {"runs": len(rows), "wall_s": wall, "sim_s_per_wall_s": rate,
+    write_json(out / "summary.json", {"runs": len(rows), "wall_s": wall, "warm_s": warm_s, "sim_s_per_wall_s": rate,
                                       "axes": spec["axes"], "controllers": controllers, "cells": cells})  # fmt: skip
     written = [out / "sweep.csv", out / "summary.json"]
     if not args.no_figures:
