@@ -246,12 +246,7 @@ def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, 
 
     warm(cfg)
     doc: dict[str, Any] = {
-        "machine": {
-            "python": platform.python_version(),
-            "cpu": platform.machine(),
-            "cores": os.cpu_count(),
-            "host": host_facts(),
-        },
+        "machine": {"arch": platform.machine(), **host_facts()},  # CPU model, cores, kernel, preemption, python
         "step_cost": {c: _step_costs(cfg, c, steps) for c in ALL},
         "offline": {
             "compiled": realtime_factor(cfg, "anfis-dob", duration, repeats),
@@ -269,10 +264,10 @@ def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, 
         print(json.dumps(doc, indent=2))
         return 0
     m = doc["machine"]
-    h, pre = m["host"], m["host"]["preemption"]
+    pre = m["preemption"]
     print(
-        f"host: {h['cpu']}, {h['cores']} cores, kernel {h['kernel']}, preemption {pre['model']} "
-        f"(from {pre['source']}{', dynamic' if pre['dynamic'] else ''}), cpuidle {h['cpuidle_driver']}"
+        f"host: {m['cpu']} ({m['arch']}), kernel {m['kernel']}, preemption {pre['model']} "
+        f"(from {pre['source']}{', dynamic' if pre['dynamic'] else ''}), cpuidle {m['cpuidle_driver']}"
     )
     print(f"per-side step cost (control + plant) [us], python {m['python']}, {m['cores']} cores; "
           f"median / p99 over {steps} steps")  # fmt: skip

@@ -307,7 +307,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
     if todo and args.executor == "local":
         warm_s = warm(cfg)  # compiled once here; the forked workers inherit the machine code
         if warm_s > 2.0:
-            print(f"teleop sweep: kernels compiled in {warm_s:.1f} s (cached for later runs)", flush=True)
+            print(f"teleop sweep: kernels compiled or loaded in {warm_s:.1f} s (cached for later runs)", flush=True)
     t0 = time.monotonic()
     try:
         execute(cfg, axes, todo, out, args, Progress(len(grid), len(grid) - len(todo)))
