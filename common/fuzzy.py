@@ -1,7 +1,8 @@
 """ANFIS (normalized Gaussian rules) and RBF (unnormalized) compensators.
 
 Paper eq. 6 and SPEC section 4.4: Gaussian memberships
-h_j = exp(-|z - a_j|^2 / (2 b^2)) on a 4-dimensional input z; ANFIS uses the
+h_j = exp(-|z - a_j|^2 / (2 b^2)) on a 4-dimensional input z (``common.polymath.exp``,
+which vectorizes over the rules); ANFIS uses the
 normalized firing strengths Phi_j = h_j / sum(h), the RBF baseline uses h_j
 itself. The output is a task-space force F = W^T Phi [N] and the weights
 follow the paper's adaptive law (after eq. 14)::
@@ -30,6 +31,7 @@ from common.arm import Vec2
 from common.checks import non_negative, positive
 from common.impedance import ImpedanceParams
 from common.jit import kernel
+from common.polymath import exp
 
 Vec4 = tuple[float, float, float, float]
 
@@ -128,19 +130,29 @@ def basis_state(params: AdaptiveParams) -> BasisState:
     return st
 
 
+@kernel(divide_unchecked=True)
+def memberships(h: np.ndarray, n: int, inv2b2: float) -> None:
+    """h_i = exp(-d2_i / (2 b^2)) in place over the first ``n`` of ``h`` (R,), which holds the
+    squared distances d2_i; ``inv2b2`` = 1/(2 b^2). A kernel of its own, so that the
+    division inside ``exp`` (never by zero) carries no zero check and the loop vectorizes."""
+    for i in range(n):
+        h[i] = exp(-h[i] * inv2b2)
+
+
 @kernel(inline=True)
 def basis_output(k: BasisK, st: BasisState, z: Vec4) -> Vec2:
     """F = W^T Phi(z), (2,) [N]; grows a rule first when clustering says so."""
     z0, z1, z2, z3 = z
     cen, h = st.centres, st.h
     n = int(st.s[N_RULES])
+    for i in range(n):  # |z - a_i|^2 into h first: three simple loops vectorize, one fused does not
+        a, b, c, d = z0 - cen[i, 0], z1 - cen[i, 1], z2 - cen[i, 2], z3 - cen[i, 3]
+        h[i] = a * a + b * b + c * c + d * d
     dmin = math.inf
     for i in range(n):
-        a, b, c, d = z0 - cen[i, 0], z1 - cen[i, 1], z2 - cen[i, 2], z3 - cen[i, 3]
-        d2 = a * a + b * b + c * c + d * d
-        if d2 < dmin:
-            dmin = d2
-        h[i] = math.exp(-d2 * k.inv2b2)
+        if h[i] < dmin:
+            dmin = h[i]
+    memberships(h, n, k.inv2b2)
     if k.cluster and dmin > k.r2 and n < k.max_rules:
         cen[n, 0], cen[n, 1], cen[n, 2], cen[n, 3] = z0, z1, z2, z3
         st.w[n, 0] = st.w[n, 1] = 0.0

@@ -1,14 +1,19 @@
-"""The core's branch-free sin/cos (common.polymath) against libm, and the plant's SIMD lanes."""
+"""The core's branch-free sin/cos and exp (common.polymath) against libm, and the plant's SIMD lanes."""
 
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from common import jit
 from common.arm import ArmParams, trig
+from common.fuzzy import memberships
 from common.plant import (
     DisturbanceParams,
     WaterParams,
@@ -18,7 +23,9 @@ from common.plant import (
     rk4_dry,
     rk4_general,
 )
-from common.polymath import sincos
+from common.polymath import EXP_HI, EXP_LO, exp, sincos
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _ulps(got: float, ref: float) -> float:
@@ -80,3 +87,44 @@ def test_the_dry_plant_lanes_are_vectorized() -> None:
     fresh(pk, 0.0, ys, us, live, 1e-3, 8)
     llvm = fresh.inspect_llvm(fresh.signatures[0])
     assert "x double>" in llvm and "fdiv <" in llvm  # packed doubles, and packed divisions
+
+
+def _exp_sample() -> np.ndarray:
+    rng = np.random.default_rng(4)
+    return np.concatenate([rng.uniform(-745.2, 709.8, 20_000), rng.uniform(-40.0, 0.0, 20_000),
+                           rng.uniform(-1e-3, 1e-3, 2_000), np.arange(-1075, 1025) * math.log(2.0),
+                           [0.0, -0.0, 1e-300, -5e-324, EXP_HI, EXP_LO, -708.4, -708.39]])  # fmt: skip
+
+
+def test_exp_is_within_one_ulp_of_libm_and_rounds_subnormals_as_libm_nearly_does() -> None:
+    xs = _exp_sample()
+    got = np.array([exp(float(x)) for x in xs])
+    ref = np.array([math.exp(float(x)) for x in xs])
+    normal = ref >= np.finfo(float).tiny
+    assert np.max(np.abs(got[normal] - ref[normal]) / np.spacing(ref[normal])) <= 1.0
+    assert np.max(np.abs(got[~normal] - ref[~normal])) <= 5e-324  # one unit of the subnormal grid
+
+
+def test_exp_at_its_edges() -> None:
+    assert exp(0.0) == exp(-0.0) == 1.0
+    assert math.isnan(exp(math.nan))
+    assert exp(math.inf) == math.inf and exp(710.0) == math.inf
+    assert exp(-math.inf) == 0.0 and exp(-746.0) == 0.0
+    assert math.isfinite(exp(EXP_HI)) and exp(EXP_LO) > 0.0
+
+
+@pytest.mark.skipif(jit.python_mode(), reason="numba is off: nothing to compare against")
+def test_exp_compiled_vectorized_and_as_python_gives_the_same_bits(tmp_path: Path) -> None:
+    xs = _exp_sample()
+    out = tmp_path / "exp.npy"
+    script = ("import sys, numpy as np; sys.path.insert(0, sys.argv[2]); from common.polymath import exp; "
+              "from tests.test_polymath import _exp_sample; "
+              "np.save(sys.argv[1], np.array([exp(float(x)) for x in _exp_sample()]))")  # fmt: skip
+    env = {**os.environ, "TELEOP_JIT": "0"}
+    subprocess.run([sys.executable, "-c", script, str(out), str(ROOT)], check=True, env=env, timeout=300)
+    python = np.load(out)
+    scalar = np.array([exp(float(x)) for x in xs])
+    lanes = -xs  # memberships computes exp(-h * inv2b2): with inv2b2 = 1, exp(x) of h = -x
+    memberships(lanes, len(lanes), 1.0)
+    assert np.array_equal(python.view(np.int64), scalar.view(np.int64))
+    assert np.array_equal(lanes.view(np.int64), scalar.view(np.int64))
