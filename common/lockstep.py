@@ -23,7 +23,9 @@ from common.arm import forward_kinematics
 from common.channel import LinkParams, load_delay_trace
 from common.codec import N_FIELDS, run_tag
 from common.config import Config
+from common.controller import CtrlState
 from common.coupling import Remote, no_remote
+from common.fuzzy import BasisState
 from common.jit import kernel
 from common.linkplan import CORRUPT_REASONS, DROP_CAUSES, Plan, plan
 from common.receiver import MAX_AGE_S
@@ -103,6 +105,16 @@ def channel_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     return np.random.default_rng(a), np.random.default_rng(b)
 
 
+class Deliveries(NamedTuple):
+    """One direction's deliveries (``Plan.due``, ``src``, ``reason``) of each of B runs, padded
+    to the longest (B, D), and how many each run has (B,)."""
+
+    due: np.ndarray
+    src: np.ndarray
+    reason: np.ndarray
+    count: np.ndarray
+
+
 # The receivers' counters in the compiled loop, and their rejection reasons.
 RECEIVED, ACCEPTED, HAS_LATEST, LATEST, ARRIVAL, REJECTED = 0, 1, 2, 3, 4, 5
 REJECTS = (*CORRUPT_REASONS, "non_finite", "stale", "duplicate")
@@ -144,11 +156,13 @@ def _offer(rx: np.ndarray, hist: np.ndarray, j: int, reason: int, at: float, max
     rx[ACCEPTED] += 1
 
 
-@kernel
-def _deliver(rx: np.ndarray, hist: np.ndarray, p: Plan, i: int, k: int, t: float, max_age: float) -> int:
-    """Offer every delivery due by ``t`` of a packet sent before tick ``k``; the next one's index."""
-    while i < len(p.due) and p.due[i] <= t and p.src[i] < k:
-        _offer(rx, hist, p.src[i], p.reason[i], p.due[i], max_age)
+@kernel(inline=True)
+def _deliver(rx: np.ndarray, hist: np.ndarray, d: Deliveries, b: int, i: int, k: int, t: float, max_age: float) -> int:
+    """Offer every delivery to run ``b`` due by ``t`` of a packet sent before tick ``k``; the
+    next one's index."""
+    due, src = d.due[b], d.src[b]
+    while i < d.count[b] and due[i] <= t and src[i] < k:
+        _offer(rx, hist, src[i], d.reason[b, i], due[i], max_age)
         i += 1
     return i
 
@@ -169,9 +183,11 @@ LANES = 8  # runs advanced together by ``simulate_lanes``: one 8-wide SIMD vecto
 class Lanes(NamedTuple):
     """The buffers of LANES runs of one config, each run's on the first axis: the sides' logs
     (B, LOG_WIDTH, N), references (B, 8, N), sent states (B, N, HISTORY) and receivers
-    (B, RX_STATE); the sides' state vectors (B, SIDE_STATE); which runs still go (B,), each
-    run's next delivery to the master and to the slave (B, 2), its end (B, 3: ticks run,
-    divergence code, 0 = master / 1 = slave), and scratch for the plants (4, B), (2, B)."""
+    (B, RX_STATE); the sides' state vectors (B, SIDE_STATE) and controller states (each
+    ``CtrlState`` array with a run axis in front); the deliveries to the master (s2m) and to
+    the slave (m2s); which runs still go (B,), each run's next delivery to the master and to
+    the slave (B, 2), its end (B, 3: ticks run, divergence code, 0 = master / 1 = slave), and
+    scratch for the plants (4, B), (2, B)."""
 
     log_m: np.ndarray
     log_s: np.ndarray
@@ -182,6 +198,10 @@ class Lanes(NamedTuple):
     rx_s: np.ndarray
     s_m: np.ndarray
     s_s: np.ndarray
+    c_m: CtrlState
+    c_s: CtrlState
+    s2m: Deliveries
+    m2s: Deliveries
     live: np.ndarray
     cursor: np.ndarray
     end: np.ndarray
@@ -190,18 +210,22 @@ class Lanes(NamedTuple):
 
 
 @kernel(inline=True)
-def _tick(km: SideK, ks: SideK, sm: SideState, ss: SideState, m2s: Plan, s2m: Plan, L: Lanes, b: int,
-          k: int, t: float, max_age: float) -> None:  # fmt: skip
+def _lane(s: np.ndarray, c: CtrlState, b: int) -> SideState:
+    """Run ``b``'s side state: views of its rows."""
+    n = c.net
+    return SideState(s[b], CtrlState(BasisState(n.centres[b], n.w[b], n.h[b], n.s[b]), c.dob[b], c.pid[b]))
+
+
+@kernel(inline=True)
+def _tick(km: SideK, ks: SideK, L: Lanes, b: int, k: int, t: float, max_age: float) -> None:
     """Run ``b``'s deliveries and control ticks at tick ``k`` (time ``t`` [s])."""
-    if not L.live[b]:
-        return
     rx_m, rx_s, hm, hs = L.rx_m[b], L.rx_s[b], L.hist_m[b], L.hist_s[b]
-    L.cursor[b, 0] = _deliver(rx_m, hs, s2m, L.cursor[b, 0], k, t, max_age)
-    L.cursor[b, 1] = _deliver(rx_s, hm, m2s, L.cursor[b, 1], k, t, max_age)
+    L.cursor[b, 0] = _deliver(rx_m, hs, L.s2m, b, L.cursor[b, 0], k, t, max_age)
+    L.cursor[b, 1] = _deliver(rx_s, hm, L.m2s, b, L.cursor[b, 1], k, t, max_age)
     has, r, r_t, at = _remote(rx_m, hs)
-    om = side_control(km, sm, t, has, r, r_t, at, L.log_m[b, :, k])
+    om = side_control(km, _lane(L.s_m, L.c_m, b), t, has, r, r_t, at, L.log_m[b, :, k])
     has, r, r_t, at = _remote(rx_s, hm)
-    os_ = side_control(ks, ss, t, has, r, r_t, at, L.log_s[b, :, k])
+    os_ = side_control(ks, _lane(L.s_s, L.c_s, b), t, has, r, r_t, at, L.log_s[b, :, k])
     _store(hm, k, t, om)
     _store(hs, k, t, os_)
     ref = L.refs[b]
@@ -210,30 +234,21 @@ def _tick(km: SideK, ks: SideK, sm: SideState, ss: SideState, m2s: Plan, s2m: Pl
 
 
 @kernel
-def _run(
-    km: SideK, ks: SideK, sms: tuple[SideState, ...], sss: tuple[SideState, ...],
-    m2s: tuple[Plan, ...], s2m: tuple[Plan, ...], L: Lanes, n: int, dt: float, vmax: float, emax: float,
-    max_age: float,
-) -> None:  # fmt: skip
+def _run(km: SideK, ks: SideK, L: Lanes, n: int, dt: float, vmax: float, emax: float, max_age: float) -> None:
     """The lockstep loop of LANES independent runs of one config: the control ticks one run
     at a time, the plants' advance over all runs at once (``side_advance_lanes``).
 
-    Each run's items are taken from the tuples by constant indices, one line a run: a
-    variable index into a tuple of NamedTuples copies the tuple (measured: the loop ran 2x
-    slower)."""
+    A real loop over the runs, each run's state a view of its rows, so that the two control
+    ticks (``side_control``, with the sides' big parameter tuples) are inlined once each:
+    called, they took the tuples by value (measured: 150 ns a side-tick of 340-480)."""
     left = 0
     for b in range(LANES):
         left += 1 if L.live[b] else 0
     for k in range(n):
         t = k * dt
-        _tick(km, ks, sms[0], sss[0], m2s[0], s2m[0], L, 0, k, t, max_age)
-        _tick(km, ks, sms[1], sss[1], m2s[1], s2m[1], L, 1, k, t, max_age)
-        _tick(km, ks, sms[2], sss[2], m2s[2], s2m[2], L, 2, k, t, max_age)
-        _tick(km, ks, sms[3], sss[3], m2s[3], s2m[3], L, 3, k, t, max_age)
-        _tick(km, ks, sms[4], sss[4], m2s[4], s2m[4], L, 4, k, t, max_age)
-        _tick(km, ks, sms[5], sss[5], m2s[5], s2m[5], L, 5, k, t, max_age)
-        _tick(km, ks, sms[6], sss[6], m2s[6], s2m[6], L, 6, k, t, max_age)
-        _tick(km, ks, sms[7], sss[7], m2s[7], s2m[7], L, 7, k, t, max_age)
+        for b in range(LANES):
+            if L.live[b]:
+                _tick(km, ks, L, b, k, t, max_age)
         side_advance_lanes(km, L.s_m, t, L.live, L.ys, L.us)
         side_advance_lanes(ks, L.s_s, t, L.live, L.ys, L.us)
         for b in range(LANES):
@@ -296,24 +311,23 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
     # results keep only the ticks that ran.
     log_m, log_s = np.empty((nl, LOG_WIDTH, n)), np.empty((nl, LOG_WIDTH, n))
     # Always LANES runs, so that the loop is compiled once: the missing ones are never live
-    # (stand-ins that only fill the tuples and the plants' vector).
+    # (stand-ins that only fill the plants' vector).
     pad = LANES - nl
     masters = [m for m, _ in sides] + [sides[0][0]] * pad
     slaves = [s for _, s in sides] + [sides[0][1]] * pad
     s_m, s_s = np.stack([m.st.s for m in masters]), np.stack([s.st.s for s in slaves])
+    c_m, c_s = _stack([m.st.ctrl for m in masters]), _stack([s.st.ctrl for s in slaves])
     L = Lanes(log_m, log_s, np.empty((nl, 8, n)), np.empty((nl, n, HISTORY)), np.empty((nl, n, HISTORY)),
-              np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s,
+              np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s, c_m, c_s,
+              _deliveries([p[1] for p in plans]), _deliveries([p[0] for p in plans]),
               np.array([True] * nl + [False] * pad), np.zeros((LANES, 2), dtype=np.int64), np.zeros((LANES, 3)),
               np.empty((4, LANES)), np.empty((2, LANES)))  # fmt: skip
-    # Each run's side states work on its row of s_m, s_s (copied back into the sides after).
-    sms = tuple(SideState(s_m[b], m.st.ctrl) for b, m in enumerate(masters))
-    sss = tuple(SideState(s_s[b], s.st.ctrl) for b, s in enumerate(slaves))
-    m2s = tuple([p[0] for p in plans] + [plans[0][0]] * pad)
-    s2m = tuple([p[1] for p in plans] + [plans[0][1]] * pad)
     vmax, emax = cfg.sim.max_joint_speed, cfg.sim.max_task_error
-    _run(sides[0][0].k, sides[0][1].k, sms, sss, m2s, s2m, L, n, dt, vmax, emax, MAX_AGE_S)
-    for b, (master, slave) in enumerate(sides):
+    _run(sides[0][0].k, sides[0][1].k, L, n, dt, vmax, emax, MAX_AGE_S)
+    for b, (master, slave) in enumerate(sides):  # each run's state back into its sides
         master.st.s[:], slave.st.s[:] = s_m[b], s_s[b]
+        _unstack(c_m, b, master.st.ctrl)
+        _unstack(c_s, b, slave.st.ctrl)
     refs, rx_m, rx_s, end = L.refs, L.rx_m, L.rx_s, L.end
     results = []
     for b, seed in enumerate(seeds):
@@ -339,6 +353,31 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
             steps=steps,
         ))  # fmt: skip
     return results
+
+
+def _stack(states: list[CtrlState]) -> CtrlState:
+    """Controller states of B runs as one, each array with a run axis in front."""
+    n = [c.net for c in states]
+    return CtrlState(BasisState(*(np.stack([getattr(x, f) for x in n]) for f in BasisState._fields)),
+                     np.stack([c.dob for c in states]), np.stack([c.pid for c in states]))  # fmt: skip
+
+
+def _unstack(c: CtrlState, b: int, into: CtrlState) -> None:
+    """Run ``b``'s controller state back into its own arrays."""
+    for f in BasisState._fields:
+        getattr(into.net, f)[:] = getattr(c.net, f)[b]
+    into.dob[:], into.pid[:] = c.dob[b], c.pid[b]
+
+
+def _deliveries(plans: list[Plan]) -> Deliveries:
+    """The deliveries of up to LANES runs' plans, padded (``Deliveries``)."""
+    d = max(len(p.due) for p in plans)
+    due, src, reason = np.full((LANES, d), np.inf), np.zeros((LANES, d), np.int64), np.zeros((LANES, d), np.int64)
+    count = np.zeros(LANES, np.int64)
+    for b, p in enumerate(plans):
+        m = count[b] = len(p.due)
+        due[b, :m], src[b, :m], reason[b, :m] = p.due, p.src, p.reason
+    return Deliveries(due, src, reason, count)
 
 
 def _delays(p: Plan, steps: int, dt: float) -> np.ndarray:

@@ -157,7 +157,7 @@ def side_params(
     return k, SideState(s, cs)
 
 
-@kernel
+@kernel(inline=True)
 def side_control(
     k: SideK, st: SideState, t: float, has_remote: bool, r: Remote, r_t: float, arrived: float, log: np.ndarray
 ) -> TickOut:
