@@ -125,7 +125,7 @@ RX_STATE = REJECTED + len(REJECTS)
 H_T, H_FINITE, HISTORY = 0, N_FIELDS, N_FIELDS + 1
 
 
-@kernel
+@kernel(inline=True)
 def _store(hist: np.ndarray, k: int, t: float, o: TickOut) -> None:
     h = hist[k]
     write_fields(h, t, o)
@@ -135,7 +135,7 @@ def _store(hist: np.ndarray, k: int, t: float, o: TickOut) -> None:
     h[H_FINITE] = 1.0 if ok else 0.0
 
 
-@kernel
+@kernel(inline=True)
 def _offer(rx: np.ndarray, hist: np.ndarray, j: int, reason: int, at: float, max_age: float) -> None:
     """``common.receiver.Receiver.offer`` for the packet of tick ``j`` arriving at ``at`` [s]."""
     rx[RECEIVED] += 1
@@ -167,7 +167,7 @@ def _deliver(rx: np.ndarray, hist: np.ndarray, d: Deliveries, b: int, i: int, k:
     return i
 
 
-@kernel
+@kernel(inline=True)
 def _remote(rx: np.ndarray, hist: np.ndarray) -> tuple[bool, Remote, float, float]:
     """The newest accepted state (``Side.step``'s view of ``Receiver.newest``)."""
     j = int(rx[LATEST]) if rx[HAS_LATEST] != 0.0 else 0
@@ -274,7 +274,7 @@ def _run(km: SideK, ks: SideK, L: Lanes, n: int, dt: float, vmax: float, emax: f
 X_COL = sum(w for _, w in LOG_COLUMNS[: [name for name, _ in LOG_COLUMNS].index("x")])  # x's first log row
 
 
-@kernel
+@kernel(inline=True)
 def _x(log: np.ndarray, k: int) -> tuple[float, float]:
     """The end-effector position x [m] a side logged at tick ``k``."""
     return (log[X_COL, k], log[X_COL + 1, k])

@@ -147,7 +147,7 @@ class DesiredPath:
         return desired(self.k, t)
 
 
-@kernel
+@kernel(inline=True)
 def desired(p: Path, t: float) -> tuple[Vec2, Vec2, Vec2]:
     """x_d(t), dx_d(t), ddx_d(t) in task space [m, m/s, m/s^2]."""
     if p.hold:
@@ -161,7 +161,7 @@ def desired(p: Path, t: float) -> tuple[Vec2, Vec2, Vec2]:
     )
 
 
-@kernel
+@kernel(inline=True)
 def human_force(p: Human, path: Path, t: float, x: Vec2, dx: Vec2, u: Vec2, live: bool) -> Vec2:
     """The operator's force on the master at ``t`` [s], (2,) [N]; ``x``, ``dx``: the
     master's task position [m] and velocity [m/s] (used by the hand models only);

@@ -265,7 +265,7 @@ def side_hold(k: SideK, st: SideState) -> None:
     control_hold(k.ctrl, st.ctrl, 1)
 
 
-@kernel
+@kernel(inline=True)
 def remote_fields(f: np.ndarray) -> Remote:
     """The coupling's view of a packet's fields (N_FIELDS,): send time [s], then q, dq, x,
     dx, ddx, f_meas, f_est, wave, energy (``common.codec``)."""
@@ -273,7 +273,7 @@ def remote_fields(f: np.ndarray) -> Remote:
                   (f[15], f[16]), (f[17], f[18]))  # fmt: skip
 
 
-@kernel
+@kernel(inline=True)
 def write_fields(f: np.ndarray, t: float, o: TickOut) -> None:
     """A packet's fields (N_FIELDS,) of the state ``o`` sent at ``t`` [s]: the inverse of
     ``remote_fields`` (which reads the fields the couplings use)."""
@@ -301,7 +301,7 @@ def side_step(
     return o.event, divergence_code(st.s[Y : Y + 4], o.x, o.xd, max_joint_speed, max_task_error)
 
 
-@kernel
+@kernel(inline=True)
 def divergence_code(y: np.ndarray, x: Vec2, xd: Vec2, max_joint_speed: float, max_task_error: float) -> int:
     """0, or why a side with state ``y`` (4,) must stop (see DIVERGED); ``x``, ``xd``
     at the last tick [m]. Comparisons are False for NaN, hence the negated forms."""
