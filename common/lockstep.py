@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -99,10 +100,37 @@ def make_sides(cfg: Config, controller: str, tag: int) -> tuple[Side, Side]:
     return make_side(cfg, "master", controller, tag), make_side(cfg, "slave", controller, tag)
 
 
+LANES = 8  # runs advanced together by ``simulate_lanes``: one 8-wide SIMD vector of doubles
+
+
 def channel_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     """Independent generators for the m2s and s2m directions of a seeded run."""
     a, b = np.random.SeedSequence(seed).spawn(2)
     return np.random.default_rng(a), np.random.default_rng(b)
+
+
+def channel_plans(m2s: LinkParams, s2m: LinkParams, seed: int, n: int, dt: float) -> tuple[Plan, Plan]:
+    """The fates of the ``n`` packets each way of a seeded run, (m2s, s2m), read-only.
+
+    A pure function of its arguments, so the last 2 * LANES are kept: the runs of a sweep
+    that differ only in the controller (its cells' same seeds) share one draw of the
+    channel (measured: ~2.3 ms a run, a tenth of it). Not kept for a ``trace`` delay model,
+    whose file may change between calls."""
+    if m2s.delay.model == "trace" or s2m.delay.model == "trace":
+        return _channel_plans(m2s, s2m, seed, n, dt)
+    return _kept_plans(m2s, s2m, seed, n, dt)
+
+
+def _channel_plans(m2s: LinkParams, s2m: LinkParams, seed: int, n: int, dt: float) -> tuple[Plan, Plan]:
+    rng_m2s, rng_s2m = channel_rngs(seed)
+    out = plan(m2s, rng_m2s, n, dt, delay_trace(m2s)), plan(s2m, rng_s2m, n, dt, delay_trace(s2m))
+    for p in out:
+        for a in p:
+            a.flags.writeable = False
+    return out
+
+
+_kept_plans = lru_cache(maxsize=2 * LANES)(_channel_plans)
 
 
 class Deliveries(NamedTuple):
@@ -175,9 +203,6 @@ def _remote(rx: np.ndarray, hist: np.ndarray) -> tuple[bool, Remote, float, floa
     if rx[HAS_LATEST] == 0.0:
         return False, no_remote(), 0.0, 0.0
     return True, remote_fields(h), h[H_T], rx[ARRIVAL]
-
-
-LANES = 8  # runs advanced together by ``simulate_lanes``: one 8-wide SIMD vector of doubles
 
 
 class Lanes(NamedTuple):
@@ -299,11 +324,7 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
     dt = cfg.sim.dt
     n = round(cfg.sim.duration / dt)
     nl = len(seeds)
-    plans = []
-    for seed in seeds:
-        rng_m2s, rng_s2m = channel_rngs(seed)
-        plans.append((plan(cfg.channel.m2s, rng_m2s, n, dt, delay_trace(cfg.channel.m2s)),
-                      plan(cfg.channel.s2m, rng_s2m, n, dt, delay_trace(cfg.channel.s2m))))  # fmt: skip
+    plans = [channel_plans(cfg.channel.m2s, cfg.channel.s2m, seed, n, dt) for seed in seeds]
     # Column-major per run (one contiguous row per logged value), the references too: the metrics
     # read whole columns, and numpy is slow on (N, 2) operands of mixed layouts (measured: 680 us
     # for x - x_d of 20,000 ticks, 12x one layout's).

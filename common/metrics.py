@@ -73,8 +73,26 @@ def impedance_error(
     return e - e_ideal
 
 
+KEPT_DELAY_STATS = 32
+_kept: dict[tuple[DelayParams, bytes], dict[str, Any]] = {}
+
+
 def delay_stats(delays: np.ndarray, law: DelayParams) -> dict[str, Any]:
-    """mean/std/p50/p99/count [s] of applied delays, and a KS test against ``law``."""
+    """mean/std/p50/p99/count [s] of applied delays (n,), and a KS test against ``law``.
+
+    A pure function of the delays' values and the law, so the last KEPT_DELAY_STATS are
+    kept, keyed on the values' bytes (an exact match): the runs of a sweep that differ only
+    in the controller share their channel's delays (``common.lockstep.channel_plans``), and
+    the sort and the KS test take ~1.7 ms a direction."""
+    key = (law, np.ascontiguousarray(delays, dtype=float).tobytes())
+    if key not in _kept:
+        if len(_kept) >= KEPT_DELAY_STATS:
+            del _kept[next(iter(_kept))]
+        _kept[key] = _delay_stats(delays, law)
+    return dict(_kept[key])
+
+
+def _delay_stats(delays: np.ndarray, law: DelayParams) -> dict[str, Any]:
     out: dict[str, Any] = {"count": len(delays)}
     if len(delays) == 0:
         out.update(mean=None, std=None, p50=None, p99=None, ks_stat=None, ks_pvalue=None)

@@ -175,6 +175,21 @@ def batches(todo: list[Run], size: int) -> list[list[Run]]:
     return out
 
 
+def groups(work: list[list[Run]]) -> list[list[list[Run]]]:
+    """Batches that differ only in the controller (the same parameters and seeds), together,
+    in order of their first: one worker runs them one after the other, so they share the
+    channel's draws and delay statistics (``common.lockstep.channel_plans``)."""
+    out: dict[tuple[Any, ...], list[list[Run]]] = {}
+    for b in work:
+        out.setdefault((b[0].params, tuple(r.seed for r in b)), []).append(b)
+    return list(out.values())
+
+
+def run_group(base: Config, axes: list[Axis], group: list[list[Run]]) -> list[list[dict[str, Any]]]:
+    """``run_batch`` of each batch of a group (``groups``), in one worker."""
+    return [run_batch(base, axes, b) for b in group]
+
+
 def _pool_worker() -> None:
     """A local pool's worker: no automatic garbage collection (a run frees its objects by
     reference counting; ``run_batch`` collects every GC_EVERY runs)."""
@@ -208,17 +223,18 @@ class Progress:
 
 def execute(base: Config, axes: list[Axis], todo: list[Run], out: Path, args: argparse.Namespace,
             progress: Progress) -> None:  # fmt: skip
-    """Run ``todo`` on the chosen executor, in batches of one cell's seeds, saving each row as it arrives."""
+    """Run ``todo`` on the chosen executor, in batches of one cell's seeds (grouped by ``groups``),
+    saving each row as it arrives."""
     from common.lockstep import LANES
 
-    work = batches(todo, LANES)
+    work = groups(batches(todo, LANES))
     if args.executor == "dask":
         try:
             from dask.distributed import Client, as_completed
         except ImportError:
             raise RuntimeError("--executor dask needs the dask extra: pip install -e '.[dask]'") from None
         with Client(args.scheduler) as client:
-            futures = {client.submit(run_batch, base, axes, b, pure=False): b for b in work}
+            futures = {client.submit(run_group, base, axes, g, pure=False): g for g in work}
             for fut in as_completed(futures):
                 _save(out, futures[fut], fut.result(), progress)
         return
@@ -228,17 +244,18 @@ def execute(base: Config, axes: list[Axis], todo: list[Run], out: Path, args: ar
         queue = list(reversed(work))
         while queue or pending:
             while queue and len(pending) < 2 * workers:  # bounded: a 100k-run sweep is not 100k futures
-                b = queue.pop()
-                pending[pool.submit(run_batch, base, axes, b)] = b
+                g = queue.pop()
+                pending[pool.submit(run_group, base, axes, g)] = g
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
                 _save(out, pending.pop(fut), fut.result(), progress)
 
 
-def _save(out: Path, batch: list[Run], rows: list[dict[str, Any]], progress: Progress) -> None:
-    for r, row in zip(batch, rows):
-        write_json(_path(out, r), row)
-        progress.step()
+def _save(out: Path, group: list[list[Run]], rows: list[list[dict[str, Any]]], progress: Progress) -> None:
+    for batch, batch_rows in zip(group, rows):
+        for r, row in zip(batch, batch_rows):
+            write_json(_path(out, r), row)
+            progress.step()
 
 
 def summarize(rows: list[dict[str, Any]], axes: list[Axis]) -> list[dict[str, Any]]:

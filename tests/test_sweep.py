@@ -9,13 +9,14 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from common.config import ConfigError, load
 from common.grid import Axis, apply, config_of, parse_values, runs
-from common.lockstep import simulate
-from common.metrics import compute
-from teleop.sweep import flatten
+from common.lockstep import channel_plans, simulate
+from common.metrics import _delay_stats, compute, delay_stats
+from teleop.sweep import batches, flatten, groups
 
 ROOT = Path(__file__).resolve().parents[1]
 TELEOP = [sys.executable, "-m", "teleop"]
@@ -136,3 +137,39 @@ def test_a_dask_cluster_gives_the_same_rows(local_sweep: Path, tmp_path: Path) -
                             "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=600)  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert _strip(_rows(out)) == _strip(_rows(local_sweep))
+
+
+def test_groups_put_the_runs_that_differ_only_in_the_controller_together() -> None:
+    axes = [Axis("delay_mean", ("channel.m2s.delay.mean",), (0.1, 0.3))]
+    work = batches(runs(["pid", "rbf", "dob"], axes, [1, 2, 3]), 2)
+    got = groups(work)
+    assert sorted(id(b) for g in got for b in g) == sorted(id(b) for b in work)  # each batch once
+    assert len(got) == 4  # 2 delay means x 2 seed batches ([1, 2] and [3])
+    for g in got:
+        assert [b[0].controller for b in g] == ["pid", "rbf", "dob"]
+        assert len({(b[0].params, tuple(r.seed for r in b)) for b in g}) == 1
+
+
+def test_the_channel_draw_is_kept_read_only_and_not_for_a_trace(tmp_path: Path) -> None:
+    cfg = load(None)
+    a = channel_plans(cfg.channel.m2s, cfg.channel.s2m, 5, 300, 1e-3)
+    assert channel_plans(cfg.channel.m2s, cfg.channel.s2m, 5, 300, 1e-3) is a
+    assert channel_plans(cfg.channel.m2s, cfg.channel.s2m, 6, 300, 1e-3) is not a
+    assert not any(arr.flags.writeable for p in a for arr in p)
+    trace = tmp_path / "d.txt"
+    trace.write_text("0.1\n0.12\n")
+    link = replace(cfg.channel.m2s, delay=replace(cfg.channel.m2s.delay, model="trace", trace_file=str(trace)))
+    b = channel_plans(link, cfg.channel.s2m, 5, 300, 1e-3)
+    assert channel_plans(link, cfg.channel.s2m, 5, 300, 1e-3) is not b  # the file is read again
+
+
+def test_kept_delay_stats_are_the_computed_ones_and_not_shared() -> None:
+    law = load(None).channel.m2s.delay
+    d = np.abs(np.random.default_rng(3).normal(law.mean, law.std, 2000))
+    first = delay_stats(d, law)
+    assert first == _delay_stats(d, law)
+    first["mean"] = -1.0  # a caller's change stays its own
+    assert delay_stats(d, law) == _delay_stats(d, law)
+    e = d.copy()
+    e[7] += 1e-3  # another sample: computed afresh, not taken for the first
+    assert delay_stats(e, law) == _delay_stats(e, law) != _delay_stats(d, law)
