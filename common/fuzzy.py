@@ -99,8 +99,10 @@ class BasisK(NamedTuple):
 
 
 class BasisState(NamedTuple):
-    """Rules in fixed capacity R = max_rules: centres (R, 4), weights W (R, 2) [N],
-    memberships of the last output h (R,), and s = (rules in use, scale, |W|_F)."""
+    """Rules in fixed capacity R = max_rules: centres (4, R4), one row an input, weights
+    W (R, 2) [N], memberships of the last output h (R4,), and s = (rules in use, scale,
+    |W|_F). R4 = R rounded up to whole SIMD vectors of 4 doubles: the memberships are
+    computed over whole vectors (the padding's values are never read)."""
 
     centres: np.ndarray
     w: np.ndarray
@@ -121,22 +123,37 @@ def basis_params(params: AdaptiveParams, imp: ImpedanceParams, dt: float, normal
 def basis_state(params: AdaptiveParams) -> BasisState:
     """An empty network, or the grid's rules with zero weights."""
     r = params.max_rules
-    st = BasisState(np.zeros((r, 4)), np.zeros((r, 2)), np.zeros(r), np.array([0.0, 1.0, 0.0]))
+    r4 = -(-r // VECTOR) * VECTOR
+    st = BasisState(np.zeros((4, r4)), np.zeros((r, 2)), np.zeros(r4), np.array([0.0, 1.0, 0.0]))
     if params.centres == "grid":
         axes = [np.linspace(lo, hi, params.grid_points) for lo, hi in zip(params.grid_min, params.grid_max)]
         for i, c in enumerate(itertools.product(*axes)):
-            st.centres[i] = [float(v) for v in c]
+            st.centres[:, i] = [float(v) for v in c]
         st.s[N_RULES] = params.grid_points**4
     return st
 
 
+VECTOR = 4  # doubles a SIMD vector holds (AVX2); the rule arrays' capacity is a multiple of it
+
+
 @kernel(divide_unchecked=True)
-def memberships(h: np.ndarray, n: int, inv2b2: float) -> None:
-    """h_i = exp(-d2_i / (2 b^2)) in place over the first ``n`` of ``h`` (R,), which holds the
-    squared distances d2_i; ``inv2b2`` = 1/(2 b^2). A kernel of its own, so that the
-    division inside ``exp`` (never by zero) carries no zero check and the loop vectorizes."""
+def memberships(cen: np.ndarray, h: np.ndarray, z: Vec4, n: int, inv2b2: float) -> float:
+    """h_i = exp(-|z - a_i|^2 / (2 b^2)) of the first ``n`` rules (centres ``cen`` (4, R4),
+    into ``h`` (R4,)), computed over whole vectors of VECTOR rules; ``inv2b2`` = 1/(2 b^2).
+    Returns the least |z - a_i|^2. A kernel of its own, so that the division inside ``exp``
+    (never by zero) carries no zero check: its loops vectorize."""
+    z0, z1, z2, z3 = z
+    m = -(-n // VECTOR) * VECTOR
+    for i in range(m):  # the squared distances into h first: simple loops vectorize, one fused does not
+        a, b, c, d = z0 - cen[0, i], z1 - cen[1, i], z2 - cen[2, i], z3 - cen[3, i]
+        h[i] = a * a + b * b + c * c + d * d
+    dmin = math.inf
     for i in range(n):
+        if h[i] < dmin:
+            dmin = h[i]
+    for i in range(m):
         h[i] = exp(-h[i] * inv2b2)
+    return dmin
 
 
 @kernel(inline=True)
@@ -145,16 +162,9 @@ def basis_output(k: BasisK, st: BasisState, z: Vec4) -> Vec2:
     z0, z1, z2, z3 = z
     cen, h = st.centres, st.h
     n = int(st.s[N_RULES])
-    for i in range(n):  # |z - a_i|^2 into h first: three simple loops vectorize, one fused does not
-        a, b, c, d = z0 - cen[i, 0], z1 - cen[i, 1], z2 - cen[i, 2], z3 - cen[i, 3]
-        h[i] = a * a + b * b + c * c + d * d
-    dmin = math.inf
-    for i in range(n):
-        if h[i] < dmin:
-            dmin = h[i]
-    memberships(h, n, k.inv2b2)
+    dmin = memberships(cen, h, z, n, k.inv2b2)
     if k.cluster and dmin > k.r2 and n < k.max_rules:
-        cen[n, 0], cen[n, 1], cen[n, 2], cen[n, 3] = z0, z1, z2, z3
+        cen[0, n], cen[1, n], cen[2, n], cen[3, n] = z0, z1, z2, z3
         st.w[n, 0] = st.w[n, 1] = 0.0
         h[n] = 1.0
         n += 1
@@ -209,7 +219,7 @@ class AdaptiveBasis:
     @property
     def centres(self) -> np.ndarray:
         """Rule centres in use, (n, 4)."""
-        return self.st.centres[: int(self.st.s[N_RULES])]
+        return self.st.centres[:, : int(self.st.s[N_RULES])].T
 
     @property
     def w(self) -> np.ndarray:

@@ -124,7 +124,13 @@ def test_exp_compiled_vectorized_and_as_python_gives_the_same_bits(tmp_path: Pat
     subprocess.run([sys.executable, "-c", script, str(out), str(ROOT)], check=True, env=env, timeout=300)
     python = np.load(out)
     scalar = np.array([exp(float(x)) for x in xs])
-    lanes = -xs  # memberships computes exp(-h * inv2b2): with inv2b2 = 1, exp(x) of h = -x
-    memberships(lanes, len(lanes), 1.0)
     assert np.array_equal(python.view(np.int64), scalar.view(np.int64))
-    assert np.array_equal(lanes.view(np.int64), scalar.view(np.int64))
+    # The rules' vectorized loop: exp(-|z - a|^2) with z = 0 and a = (u, 0, 0, 0) is exp(-u * u).
+    u = np.sqrt(-xs[xs <= 0.0])
+    n = len(u) - 3  # not a whole number of vectors: the padding is computed, and not compared
+    cen, h = np.zeros((4, len(u) + 4)), np.zeros(len(u) + 4)
+    cen[0, : len(u)] = u
+    dmin = memberships(cen, h, (0.0, 0.0, 0.0, 0.0), n, 1.0)
+    want = np.array([exp(-(v * v)) for v in u[:n]])
+    assert np.array_equal(h[:n].view(np.int64), want.view(np.int64))
+    assert dmin == np.min(u[:n] * u[:n])
