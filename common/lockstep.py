@@ -30,10 +30,14 @@ from common.fuzzy import BasisState
 from common.jit import kernel
 from common.linkplan import CORRUPT_REASONS, DROP_CAUSES, Plan, plan
 from common.receiver import MAX_AGE_S
+from common.safety import TRIPPED_TICKS, TRIPS
 from common.scenario import DesiredPath
 from common.side import (
+    DQ_LIMITED,
     LOG_COLUMNS,
     LOG_WIDTH,
+    TAU_CLIPPED,
+    WATCHDOG,
     Role,
     SideK,
     SideState,
@@ -320,7 +324,7 @@ def simulate_lanes(cfg: Config, controller: str, seeds: list[int], run_id: str =
 
 def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str) -> list[SimResult]:
     tag = run_tag(run_id)
-    sides = [make_sides(cfg, controller, tag) for _ in seeds]
+    master, slave = make_sides(cfg, controller, tag)  # one pair: a batch's runs differ only in their seeds
     dt = cfg.sim.dt
     n = round(cfg.sim.duration / dt)
     nl = len(seeds)
@@ -331,29 +335,22 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
     # Not zeroed: the loop writes every column of tick k before anything reads it, and the
     # results keep only the ticks that ran.
     log_m, log_s = np.empty((nl, LOG_WIDTH, n)), np.empty((nl, LOG_WIDTH, n))
-    # Always LANES runs, so that the loop is compiled once: the missing ones are never live
-    # (stand-ins that only fill the plants' vector).
+    # Each run starts from the pair's initial state, in its own rows. Always LANES runs, so that
+    # the loop is compiled once: the missing ones are never live (they only fill the plants' vector).
     pad = LANES - nl
-    masters = [m for m, _ in sides] + [sides[0][0]] * pad
-    slaves = [s for _, s in sides] + [sides[0][1]] * pad
-    s_m, s_s = np.stack([m.st.s for m in masters]), np.stack([s.st.s for s in slaves])
-    c_m, c_s = _stack([m.st.ctrl for m in masters]), _stack([s.st.ctrl for s in slaves])
+    s_m, s_s = np.stack([master.st.s] * LANES), np.stack([slave.st.s] * LANES)
+    c_m, c_s = _stack([master.st.ctrl] * LANES), _stack([slave.st.ctrl] * LANES)
     L = Lanes(log_m, log_s, np.empty((nl, 8, n)), np.empty((nl, n, HISTORY)), np.empty((nl, n, HISTORY)),
               np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s, c_m, c_s,
               _deliveries([p[1] for p in plans]), _deliveries([p[0] for p in plans]),
               np.array([True] * nl + [False] * pad), np.zeros((LANES, 2), dtype=np.int64), np.zeros((LANES, 3)),
               np.empty((4, LANES)), np.empty((2, LANES)))  # fmt: skip
     vmax, emax = cfg.sim.max_joint_speed, cfg.sim.max_task_error
-    _run(sides[0][0].k, sides[0][1].k, L, n, dt, vmax, emax, MAX_AGE_S)
-    for b, (master, slave) in enumerate(sides):  # each run's state back into its sides
-        master.st.s[:], slave.st.s[:] = s_m[b], s_s[b]
-        _unstack(c_m, b, master.st.ctrl)
-        _unstack(c_s, b, slave.st.ctrl)
+    _run(master.k, slave.k, L, n, dt, vmax, emax, MAX_AGE_S)
     refs, rx_m, rx_s, end = L.refs, L.rx_m, L.rx_s, L.end
     results = []
     for b, seed in enumerate(seeds):
         steps, code, who = int(end[b, 0]), int(end[b, 1]), int(end[b, 2])
-        master, slave = sides[b]
         m2s, s2m = plans[b]
         reason = divergence_reason(("master", "slave")[who], code, vmax, emax)
         results.append(SimResult(
@@ -368,7 +365,7 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
             delays_s2m=_delays(s2m, steps, dt),
             channel={"m2s": _link_stats(m2s, steps, rx_s[b]), "s2m": _link_stats(s2m, steps, rx_m[b])},
             receivers={"master": _rx_stats(rx_m[b]), "slave": _rx_stats(rx_s[b])},
-            safety={side.role: safety_stats(side) for side in (master, slave)},
+            safety={"master": safety_of(s_m[b], dt), "slave": safety_of(s_s[b], dt)},
             diverged=reason is not None,
             diverged_reason=reason,
             steps=steps,
@@ -381,13 +378,6 @@ def _stack(states: list[CtrlState]) -> CtrlState:
     n = [c.net for c in states]
     return CtrlState(BasisState(*(np.stack([getattr(x, f) for x in n]) for f in BasisState._fields)),
                      np.stack([c.dob for c in states]), np.stack([c.pid for c in states]))  # fmt: skip
-
-
-def _unstack(c: CtrlState, b: int, into: CtrlState) -> None:
-    """Run ``b``'s controller state back into its own arrays."""
-    for f in BasisState._fields:
-        getattr(into.net, f)[:] = getattr(c.net, f)[b]
-    into.dob[:], into.pid[:] = c.dob[b], c.pid[b]
 
 
 def _deliveries(plans: list[Plan]) -> Deliveries:
@@ -428,9 +418,14 @@ def _rx_stats(rx: np.ndarray) -> dict[str, object]:
 
 def safety_stats(side: Side) -> dict[str, object]:
     """Watchdog trips, time spent tripped [s], joint-ticks speed-limited and torque-clipped."""
-    w = side.watchdog
-    return {"watchdog_trips": w.trips, "watchdog_tripped_s": w.tripped_ticks * side.dt,
-            "dq_limited": side.dq_limited, "tau_clipped": side.tau_clipped}  # fmt: skip
+    return safety_of(side.st.s, side.dt)
+
+
+def safety_of(s: np.ndarray, dt: float) -> dict[str, object]:
+    """``safety_stats`` of a side's state vector ``s`` (SIDE_STATE,), period ``dt`` [s]."""
+    w = s[WATCHDOG:]
+    return {"watchdog_trips": int(w[TRIPS]), "watchdog_tripped_s": int(w[TRIPPED_TICKS]) * dt,
+            "dq_limited": int(s[DQ_LIMITED]), "tau_clipped": int(s[TAU_CLIPPED])}  # fmt: skip
 
 
 def delay_trace(p: LinkParams) -> np.ndarray | None:
