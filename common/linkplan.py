@@ -17,7 +17,6 @@ flipped: the magic (bytes 0-1), the version (byte 2), else the checksum.
 
 from __future__ import annotations
 
-import copy
 from typing import NamedTuple
 
 import numpy as np
@@ -63,7 +62,8 @@ def plan(p: LinkParams, rng: np.random.Generator, n: int, dt: float, trace: np.n
     """The fates of the packets sent at t = k * dt, k = 0..n-1 [s]."""
     now = np.arange(n) * dt
     if _vectorizable(p):
-        due = now + _vector_delays(p, copy.deepcopy(rng), n)
+        start = rng.bit_generator.state  # put back below if the per-packet path must draw instead
+        due = now + _vector_delays(p, rng, n)
         if p.order == "fifo":
             due = np.maximum.accumulate(due)
         # At most (max delay / dt) + 1 packets are ever in flight: below the limit, none is refused.
@@ -72,6 +72,7 @@ def plan(p: LinkParams, rng: np.random.Generator, n: int, dt: float, trace: np.n
             none = np.zeros(n, dtype=np.int64)
             return Plan(due[order], order.astype(np.int64), np.zeros(n, dtype=bool), none, none.copy(), due - now,
                         np.zeros(n, dtype=bool))  # fmt: skip
+        rng.bit_generator.state = start
     return _plan_per_packet(p, rng, n, now, trace)
 
 

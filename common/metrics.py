@@ -170,7 +170,8 @@ def exchange(cfg: Config, r: SimResult) -> dict[str, Any]:
     src = t[i0:] - lag
     keep = src >= t[0]
     j = np.searchsorted(t, src[keep] + 1e-9, side="right") - 1  # the master's tick at t - lag
-    drift = m["x"][j] - s["x"][i0:][keep]
+    # Column by column: fancy indexing of the (N, 2) column-major logs is ~5x slower.
+    drift = [m["x"][:, c][j] - s["x"][i0:, c][keep] for c in (0, 1)]
     w = np.diff(t, append=t[-1] + cfg.sim.dt)  # each tick's power held until the next tick
     dot = np.einsum  # row-wise dot products: np.einsum("ij,ij->i", a, b)
     f_c, f_e = m["f_coupling"], s["f_coupling"]
@@ -185,7 +186,7 @@ def exchange(cfg: Config, r: SimResult) -> dict[str, Any]:
             p_s = np.zeros(n)
         channel = np.cumsum((p_m + p_s) * w)
     return {
-        "position_drift_m": float(np.linalg.norm(drift.mean(axis=0))) if len(drift) else None,
+        "position_drift_m": float(np.hypot(drift[0].mean(), drift[1].mean())) if len(drift[0]) else None,
         "operator_energy_j": float(dot("ij,ij->i", m["f_meas"], m["dx"]) @ w),
         "environment_energy_j": float(-(dot("ij,ij->i", f_e, s["dx"]) @ w)),
         "channel_energy_j": None if channel is None else float(channel[-1]),
