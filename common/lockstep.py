@@ -116,11 +116,12 @@ def channel_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
 def channel_plans(m2s: LinkParams, s2m: LinkParams, seed: int, n: int, dt: float) -> tuple[Plan, Plan]:
     """The fates of the ``n`` packets each way of a seeded run, (m2s, s2m), read-only.
 
-    A pure function of its arguments, so the last 2 * LANES are kept: the runs of a sweep
-    that differ only in the controller (its cells' same seeds) share one draw of the
-    channel (measured: ~2.3 ms a run, a tenth of it). Not kept for a ``trace`` delay model,
-    whose file may change between calls."""
-    if m2s.delay.model == "trace" or s2m.delay.model == "trace":
+    A pure function of its arguments, so the last LANES are kept: the runs of a sweep that
+    differ only in the controller (a batch's seeds, run one controller after the other)
+    share one draw of the channel (measured: ~2.3 ms a run, a tenth of it). Not kept for a
+    ``trace`` delay model, whose file may change between calls, nor for runs over KEEP_TICKS
+    ticks (a plan is ~80 bytes a tick both ways: at most ~130 MB kept)."""
+    if m2s.delay.model == "trace" or s2m.delay.model == "trace" or n > KEEP_TICKS:
         return _channel_plans(m2s, s2m, seed, n, dt)
     return _kept_plans(m2s, s2m, seed, n, dt)
 
@@ -134,7 +135,8 @@ def _channel_plans(m2s: LinkParams, s2m: LinkParams, seed: int, n: int, dt: floa
     return out
 
 
-_kept_plans = lru_cache(maxsize=2 * LANES)(_channel_plans)
+KEEP_TICKS = 200_000  # the longest run whose plans and delay statistics are kept (200 s at 1 kHz)
+_kept_plans = lru_cache(maxsize=LANES)(_channel_plans)
 
 
 class Deliveries(NamedTuple):

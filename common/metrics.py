@@ -47,7 +47,7 @@ import numpy as np
 from common.channel import DelayParams
 from common.config import Config
 from common.impedance import ideal_error_trajectory
-from common.lockstep import SimResult
+from common.lockstep import KEEP_TICKS, LANES, SimResult
 from common.transparency import transparency
 
 
@@ -73,7 +73,7 @@ def impedance_error(
     return e - e_ideal
 
 
-KEPT_DELAY_STATS = 32
+KEPT_DELAY_STATS = 2 * LANES  # both directions of a batch's runs
 _kept: dict[tuple[DelayParams, bytes], dict[str, Any]] = {}
 
 
@@ -83,7 +83,9 @@ def delay_stats(delays: np.ndarray, law: DelayParams) -> dict[str, Any]:
     A pure function of the delays' values and the law, so the last KEPT_DELAY_STATS are
     kept, keyed on the values' bytes (an exact match): the runs of a sweep that differ only
     in the controller share their channel's delays (``common.lockstep.channel_plans``), and
-    the sort and the KS test take ~1.7 ms a direction."""
+    the sort and the KS test take ~1.7 ms a direction. Not kept beyond KEEP_TICKS delays."""
+    if len(delays) > KEEP_TICKS:
+        return _delay_stats(delays, law)
     key = (law, np.ascontiguousarray(delays, dtype=float).tobytes())
     if key not in _kept:
         if len(_kept) >= KEPT_DELAY_STATS:

@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common import metrics
 from common.config import ConfigError, load
 from common.grid import Axis, apply, config_of, parse_values, runs
-from common.lockstep import channel_plans, simulate
+from common.lockstep import KEEP_TICKS, channel_plans, simulate
 from common.metrics import _delay_stats, compute, delay_stats
 from teleop.sweep import batches, flatten, groups
 
@@ -161,6 +162,10 @@ def test_the_channel_draw_is_kept_read_only_and_not_for_a_trace(tmp_path: Path) 
     link = replace(cfg.channel.m2s, delay=replace(cfg.channel.m2s.delay, model="trace", trace_file=str(trace)))
     b = channel_plans(link, cfg.channel.s2m, 5, 300, 1e-3)
     assert channel_plans(link, cfg.channel.s2m, 5, 300, 1e-3) is not b  # the file is read again
+    n = KEEP_TICKS + 1  # too long to keep
+    assert channel_plans(cfg.channel.m2s, cfg.channel.s2m, 5, n, 1e-3) is not channel_plans(
+        cfg.channel.m2s, cfg.channel.s2m, 5, n, 1e-3
+    )
 
 
 def test_kept_delay_stats_are_the_computed_ones_and_not_shared() -> None:
@@ -173,3 +178,6 @@ def test_kept_delay_stats_are_the_computed_ones_and_not_shared() -> None:
     e = d.copy()
     e[7] += 1e-3  # another sample: computed afresh, not taken for the first
     assert delay_stats(e, law) == _delay_stats(e, law) != _delay_stats(d, law)
+    kept = len(metrics._kept)
+    long = np.abs(np.random.default_rng(4).normal(law.mean, law.std, KEEP_TICKS + 1))
+    assert delay_stats(long, law) == _delay_stats(long, law) and len(metrics._kept) == kept  # not kept
