@@ -40,6 +40,7 @@ Beyond the paper:
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -73,25 +74,21 @@ def impedance_error(
     return e - e_ideal
 
 
-KEPT_DELAY_STATS = 2 * LANES  # both directions of a batch's runs
-_kept: dict[tuple[DelayParams, bytes], dict[str, Any]] = {}
-
-
 def delay_stats(delays: np.ndarray, law: DelayParams) -> dict[str, Any]:
     """mean/std/p50/p99/count [s] of applied delays (n,), and a KS test against ``law``.
 
-    A pure function of the delays' values and the law, so the last KEPT_DELAY_STATS are
-    kept, keyed on the values' bytes (an exact match): the runs of a sweep that differ only
-    in the controller share their channel's delays (``common.lockstep.channel_plans``), and
+    A pure function of the delays' values and the law, so the last 2 * LANES are kept,
+    keyed on the values' bytes (an exact match): the runs of a sweep that differ only in
+    the controller share their channel's delays (``common.lockstep.channel_plans``), and
     the sort and the KS test take ~1.7 ms a direction. Not kept beyond KEEP_TICKS delays."""
     if len(delays) > KEEP_TICKS:
         return _delay_stats(delays, law)
-    key = (law, np.ascontiguousarray(delays, dtype=float).tobytes())
-    if key not in _kept:
-        if len(_kept) >= KEPT_DELAY_STATS:
-            del _kept[next(iter(_kept))]
-        _kept[key] = _delay_stats(delays, law)
-    return dict(_kept[key])
+    return dict(_kept_delay_stats(law, np.ascontiguousarray(delays, dtype=float).tobytes()))
+
+
+@lru_cache(maxsize=2 * LANES)  # both directions of a batch's runs
+def _kept_delay_stats(law: DelayParams, delays: bytes) -> dict[str, Any]:
+    return _delay_stats(np.frombuffer(delays), law)
 
 
 def _delay_stats(delays: np.ndarray, law: DelayParams) -> dict[str, Any]:

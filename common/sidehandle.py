@@ -15,8 +15,7 @@ holds the two paths equal bit for bit.
 from __future__ import annotations
 
 import math
-from functools import cached_property
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -124,19 +123,9 @@ class Side:
         self.k, self.st = side_params(role, params, coupling, path, controller, ctrl, dt, substeps)
         self.watchdog = Watchdog(params.safety.watchdog_s, self.st.s[WATCHDOG:])
         self._log = np.zeros(LOG_WIDTH)
+        self.handles = handles(self.k, self.st)
+        self._pair = handle((self.k, self.st))  # one pointer for ``step_entry`` (~2 us a list to cross)
         self.packet = Packet(self.kind, run_tag)  # the state ``step`` sends, written in place
-
-    # Boxed on first use: the offline simulator builds the sides but steps them in its own loop
-    # (measured: 0.27 ms a run of a sweep's ~20 ms).
-    @cached_property
-    def handles(self) -> tuple[list[SideK], list[SideState]]:
-        """The parameters and state as ``common.jit.handle`` lists, for the entry points."""
-        return handles(self.k, self.st)
-
-    @cached_property
-    def _pair(self) -> list[Any]:
-        """Both in one list: one pointer for ``step_entry`` (~2 us a list to cross)."""
-        return handle((self.k, self.st))
 
     @property
     def y(self) -> tuple[float, float, float, float]:

@@ -178,6 +178,7 @@ def test_kept_delay_stats_are_the_computed_ones_and_not_shared() -> None:
     e = d.copy()
     e[7] += 1e-3  # another sample: computed afresh, not taken for the first
     assert delay_stats(e, law) == _delay_stats(e, law) != _delay_stats(d, law)
-    kept = len(metrics._kept)
+    kept = metrics._kept_delay_stats.cache_info().currsize
     long = np.abs(np.random.default_rng(4).normal(law.mean, law.std, KEEP_TICKS + 1))
-    assert delay_stats(long, law) == _delay_stats(long, law) and len(metrics._kept) == kept  # not kept
+    assert delay_stats(long, law) == _delay_stats(long, law)
+    assert metrics._kept_delay_stats.cache_info().currsize == kept  # not kept
