@@ -31,8 +31,9 @@ clock. ``common.linkmodel.LinkModel`` applies these parameters packet by packet.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import lru_cache, partial
 from types import ModuleType
 from typing import TYPE_CHECKING, Literal
 
@@ -122,6 +123,25 @@ class DelayParams:
         frozen scipy law costs ~0.7 ms to build; it is only ever evaluated).
         """
         return _distribution(self)
+
+    def cdf(self) -> Callable[[np.ndarray], np.ndarray] | None:
+        """The cdf of ``distribution()`` (None where that is None). For the paper's
+        |N(mean, std)| it is ``foldnorm_cdf``: scipy's bits at half the cost (a sweep run
+        evaluates it on ~20,000 delays each way)."""
+        if self.model == "normal" and self.std > 0.0 and self.correlation == 0.0:
+            return partial(foldnorm_cdf, self.mean / self.std, self.std)
+        dist = self.distribution()
+        return None if dist is None else dist.cdf
+
+
+def foldnorm_cdf(c: float, scale: float, x: np.ndarray) -> np.ndarray:
+    """``scipy.stats.foldnorm(c, scale=scale).cdf(x)``, the same bits (tested), without its
+    generic argument handling: 0 at and below 0, 1 at +inf, NaN for NaN; ``x`` (n,) [s]."""
+    erf, r2 = special().erf, math.sqrt(2.0)
+    z = np.asarray(x, dtype=float) / scale
+    out = 0.5 * (erf((z - c) / r2) + erf((z + c) / r2))
+    out[z <= 0.0] = 0.0
+    return out
 
 
 @lru_cache(maxsize=64)

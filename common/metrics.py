@@ -99,13 +99,26 @@ def _delay_stats(delays: np.ndarray, law: DelayParams) -> dict[str, Any]:
     ordered = np.sort(delays)  # once: the percentiles and the KS test both read it
     p50, p99 = np.percentile(ordered, [50, 99])
     out.update(mean=float(np.mean(delays)), std=float(np.std(delays)), p50=float(p50), p99=float(p99))
-    dist = law.distribution()
-    if dist is None:
+    cdf = law.cdf()
+    if cdf is None:
         out.update(ks_stat=None, ks_pvalue=None)
     else:
-        d, p = ks_sorted(ordered, dist.cdf)
+        d, p = ks_sorted(ordered, cdf)
         out.update(ks_stat=d, ks_pvalue=p)
     return out
+
+
+def median_delay(delays: np.ndarray) -> float:
+    """``np.median`` of the applied delays (n,) [s], kept like ``delay_stats`` (the runs
+    that differ only in the controller share it; ~0.27 ms for 20,000 delays)."""
+    if len(delays) > KEEP_TICKS:
+        return float(np.median(delays))
+    return _kept_median(np.ascontiguousarray(delays, dtype=float).tobytes())
+
+
+@lru_cache(maxsize=2 * LANES)
+def _kept_median(delays: bytes) -> float:
+    return float(np.median(np.frombuffer(delays)))
 
 
 def ks_sorted(ordered: np.ndarray, cdf: Callable[[np.ndarray], np.ndarray]) -> tuple[float, float]:
@@ -164,7 +177,7 @@ def exchange(cfg: Config, r: SimResult) -> dict[str, Any]:
                 "channel_energy_j": None, "channel_energy_min_j": None}  # fmt: skip
     arch, env = cfg.coupling.architecture, cfg.coupling.environment
     # The slave follows the delayed master, except under the paper's coupling (both follow x_d(t)).
-    lag = float(np.median(r.delays_m2s[:, 1])) if len(r.delays_m2s) and arch != "paper" else 0.0
+    lag = median_delay(r.delays_m2s[:, 1]) if len(r.delays_m2s) and arch != "paper" else 0.0
     i0 = n - max(1, n // 4)
     src = t[i0:] - lag
     keep = src >= t[0]

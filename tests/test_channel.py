@@ -61,6 +61,24 @@ def test_closed_form_laws_match_their_distribution(p: DelayParams) -> None:
     assert stats.kstest(_delays(p), p.distribution().cdf).pvalue > 0.01
 
 
+@pytest.mark.parametrize("p", [DelayParams(), DelayParams(mean=0.005, std=0.01), DelayParams(mean=0.0, std=0.02)])
+def test_normal_law_cdf_is_scipys_foldnorm_bit_for_bit(p: DelayParams) -> None:
+    """The metrics' closed-form cdf of |N(mean, std)| gives scipy's foldnorm values exactly,
+    edges included (0 and below, +inf, NaN)."""
+    x = np.concatenate([np.abs(np.random.default_rng(5).normal(p.mean, p.std, 20_000)),
+                        [0.0, -0.0, -1e-3, 1e-300, 5e-324, 1e3, np.inf, -np.inf, np.nan]])  # fmt: skip
+    mine, ref = p.cdf()(x), p.distribution().cdf(x)
+    assert np.array_equal(mine, ref, equal_nan=True)
+    assert np.isnan(mine[-1]) and mine[-3] == 1.0 and mine[-2] == 0.0
+
+
+def test_law_cdf_is_the_distributions_where_no_closed_form_is_kept() -> None:
+    x = np.linspace(0.0, 0.3, 101)
+    for p in (DelayParams(model="uniform", low=0.05, high=0.15), DelayParams(model="truncnormal", low=0.08)):
+        assert np.array_equal(p.cdf()(x), p.distribution().cdf(x))
+    assert DelayParams(model="constant").cdf() is None and DelayParams(correlation=0.5).cdf() is None
+
+
 def test_pareto_is_a_shifted_scaled_pareto() -> None:
     p = DelayParams(model="pareto", mean=0.1, std=0.01, pareto_shape=3.0)
     b = p.pareto_shape
