@@ -17,12 +17,14 @@ flipped: the magic (bytes 0-1), the version (byte 2), else the checksum.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
 from common.channel import LinkParams
 from common.codec import SIZE
+from common.jit import kernel, python_mode
 from common.linkmodel import LinkModel
 
 DROP_CAUSES = ("loss", "queue_full")  # Plan.dropped codes 1, 2
@@ -68,12 +70,63 @@ def plan(p: LinkParams, rng: np.random.Generator, n: int, dt: float, trace: np.n
             due = np.maximum.accumulate(due)
         # At most (max delay / dt) + 1 packets are ever in flight: below the limit, none is refused.
         if not p.limit or n == 0 or float(np.max(due - now)) / dt + 2.0 < p.limit:
-            order = np.argsort(due, kind="stable")
+            order, ordered = stable_order(due, dt)
             none = np.zeros(n, dtype=np.int64)
-            return Plan(due[order], order.astype(np.int64), np.zeros(n, dtype=bool), none, none.copy(), due - now,
+            return Plan(ordered, order, np.zeros(n, dtype=bool), none, none.copy(), due - now,
                         np.zeros(n, dtype=bool))  # fmt: skip
         rng.bit_generator.state = start
     return _plan_per_packet(p, rng, n, now, trace)
+
+
+SHIFTS = 64  # moves a packet, on average, past which ``stable_order`` leaves the sort to numpy
+
+
+def stable_order(due: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``np.argsort(due, kind="stable")`` of the due times (n,) [s] of packets sent every
+    ``dt`` [s], and ``due`` in that order. A counting sort by the tick each is due in (about
+    one packet a tick), then an insertion sort within the ticks: linear, where numpy's takes
+    0.48 ms for 20,000 of the paper's delays (measured: 0.21). numpy sorts a NaN or an
+    infinity, a spread of over 4 n ticks, or more than SHIFTS moves a packet."""
+    n = len(due)
+    if n and not python_mode():
+        lo, hi = float(np.min(due)), float(np.max(due))  # NaN if any is
+        if math.isfinite(lo) and math.isfinite(hi) and (hi - lo) / dt < 4 * n:
+            order, keys, start = np.empty(n, np.int64), np.empty(n), np.zeros(int((hi - lo) / dt) + 3, np.int64)
+            if _bucket_order(due, lo, dt, start, order, keys, SHIFTS * n):
+                return order, keys
+    order = np.argsort(due, kind="stable").astype(np.int64)
+    return order, due[order]
+
+
+@kernel
+def _bucket_order(
+    due: np.ndarray, lo: float, width: float, start: np.ndarray, order: np.ndarray, keys: np.ndarray, budget: int
+) -> bool:
+    """``order`` (n,) int64 and ``keys`` (n,): the stable sort of the finite ``due`` (n,) [s]
+    (all >= ``lo``) by buckets of ``width`` [s] (a bucket's index is monotone in the due
+    time; ``start`` (buckets + 1,) int64 zeros, scratch), then by insertion within them;
+    False (``order`` and ``keys`` undefined) past ``budget`` moves."""
+    n = len(due)
+    for i in range(n):
+        start[int((due[i] - lo) / width) + 1] += 1
+    for b in range(len(start) - 1):
+        start[b + 1] += start[b]
+    for i in range(n):  # in send order: each bucket keeps it (stable)
+        b = int((due[i] - lo) / width)
+        j = start[b]
+        start[b] = j + 1
+        order[j], keys[j] = i, due[i]
+    moves = 0
+    for i in range(1, n):
+        x, o, j = keys[i], order[i], i
+        while j > 0 and keys[j - 1] > x:
+            keys[j], order[j] = keys[j - 1], order[j - 1]
+            j -= 1
+        keys[j], order[j] = x, o
+        moves += i - j
+        if moves > budget:
+            return False
+    return True
 
 
 def _plan_per_packet(

@@ -395,20 +395,27 @@ def _deliveries(plans: list[Plan]) -> Deliveries:
 
 def _delays(p: Plan, steps: int, dt: float) -> np.ndarray:
     """(send time [s], applied delay [s]) of each original sent in ``steps`` ticks and not dropped."""
-    k = np.nonzero(p.dropped[:steps] == 0)[0]
-    return np.column_stack([k * dt, p.delay[k]]).reshape(-1, 2)
+    k = np.flatnonzero(p.dropped[:steps] == 0)
+    out = np.empty((len(k), 2))
+    out[:, 0] = k * dt
+    out[:, 1] = p.delay[:steps] if len(k) == steps else p.delay[k]  # none dropped: a copy, not a gather
+    return out
 
 
 def _link_stats(p: Plan, steps: int, rx: np.ndarray) -> dict[str, object]:
-    sent = p.src < steps
     delivered = int(rx[RECEIVED])
     dropped = np.bincount(p.dropped[:steps], minlength=1 + len(DROP_CAUSES))
+    if steps == len(p.dropped):  # a run to its end: every delivery's packet was sent
+        copies, sent = np.count_nonzero(p.copy), len(p.src)
+    else:
+        before = p.src < steps
+        copies, sent = np.count_nonzero(p.copy & before), np.count_nonzero(before)
     return {
         "sent": steps,
         "delivered": delivered,
-        "duplicated": int(np.count_nonzero(p.copy & sent)),
+        "duplicated": int(copies),
         "corrupted": int(np.count_nonzero(p.corrupted[:steps])),
-        "in_flight_at_end": int(np.count_nonzero(sent)) - delivered,
+        "in_flight_at_end": int(sent) - delivered,
         "dropped": {c: int(dropped[i + 1]) for i, c in enumerate(DROP_CAUSES) if dropped[i + 1]},
     }
 

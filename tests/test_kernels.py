@@ -14,7 +14,7 @@ import pytest
 from common import jit
 from common.channel import LinkParams
 from common.config import from_dict
-from common.linkplan import _plan_per_packet, plan
+from common.linkplan import SHIFTS, _bucket_order, _plan_per_packet, plan, stable_order
 from common.lockstep import SimResult, simulate, simulate_lanes
 from common.stepwise import simulate_stepwise
 
@@ -146,6 +146,36 @@ def test_vectorized_fates_are_the_per_packet_ones(link: LinkParams) -> None:
     slow = _plan_per_packet(link, np.random.default_rng(3), n, np.arange(n) * dt, None)
     for a, b, name in zip(fast, slow, fast._fields):
         assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True), name
+
+
+def test_the_deliveries_order_is_numpys_stable_argsort() -> None:
+    """Nearly sorted due times (with ties, a wide spread, or even shuffled) by the bucket sort;
+    a NaN, a spread of far more ticks than packets, or many packets due within one tick in
+    reverse order by numpy: numpy's stable argsort either way."""
+    rng = np.random.default_rng(4)
+    dt = 1e-3
+    now = np.arange(20_000) * dt
+    near = now + np.abs(rng.normal(0.1, 0.01, now.size))
+    ties = np.round(near, 3)  # many equal due times: the sort must keep their send order
+    wide = now + rng.uniform(0.01, 0.3, now.size)
+    shuffled, nan, sparse = rng.permutation(near), near.copy(), now * 1000.0
+    nan[500] = np.nan
+    crowded = np.linspace(0.5 * dt, 0.0, now.size)  # one tick's bucket, reversed: n^2 / 2 moves
+    cases = ((near, True), (ties, True), (wide, True), (now, True), (shuffled, True), (nan, False), (sparse, False),
+             (crowded, False))  # fmt: skip
+    for due, _ in (*cases, (np.zeros(0), True)):
+        order, ordered = stable_order(due, dt)
+        assert np.array_equal(order, np.argsort(due, kind="stable")) and order.dtype == np.int64
+        assert np.array_equal(ordered, due[order], equal_nan=True)
+    if not jit.python_mode():  # which path each took
+        for due, fast in cases:
+            lo, hi = np.min(due), np.max(due)
+            if not (np.isfinite(lo) and (hi - lo) / dt < 4 * due.size):
+                assert not fast
+                continue
+            start = np.zeros(int((hi - lo) / dt) + 3, np.int64)
+            order, keys = np.empty(due.size, np.int64), np.empty(due.size)
+            assert _bucket_order(due, lo, dt, start, order, keys, SHIFTS * due.size) == fast
 
 
 def test_a_queue_limit_the_vectorized_draw_would_break_falls_back_to_per_packet() -> None:
