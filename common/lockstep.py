@@ -149,19 +149,37 @@ class Deliveries(NamedTuple):
     count: np.ndarray
 
 
-# The receivers' counters in the compiled loop, and their rejection reasons.
-RECEIVED, ACCEPTED, HAS_LATEST, LATEST, ARRIVAL, REJECTED = 0, 1, 2, 3, 4, 5
-REJECTS = (*CORRUPT_REASONS, "non_finite", "stale", "duplicate")
-NON_FINITE, STALE, DUPLICATE = 3, 4, 5
-RX_STATE = REJECTED + len(REJECTS)
 # Each sent state as the receiver sees it: the packet's fields (``common.codec``: send time,
 # then the 18 values, written by ``write_fields``) and whether every one is finite.
 H_T, H_FINITE, HISTORY = 0, N_FIELDS, N_FIELDS + 1
+# The receivers' counters in the compiled loop, their rejection reasons, and a copy of the
+# newest accepted state (HISTORY values from NEWEST: the ring of sent states may reuse its row).
+RECEIVED, ACCEPTED, HAS_LATEST, LATEST, ARRIVAL, REJECTED = 0, 1, 2, 3, 4, 5
+REJECTS = (*CORRUPT_REASONS, "non_finite", "stale", "duplicate")
+NON_FINITE, STALE, DUPLICATE = 3, 4, 5
+NEWEST = REJECTED + len(REJECTS)
+RX_STATE = NEWEST + HISTORY
+
+
+def ring_size(deliveries: list[Deliveries], n: int, dt: float) -> int:
+    """Rows for the ring of sent states of an ``n``-tick run (a power of 2): more than any
+    packet's lag from its send tick to the tick it is offered at. A packet due at ``due`` [s]
+    is offered by tick ceil(due / dt) + 2 at the latest (the deliveries go in due order, one
+    tick's at a time), never after tick n - 1, and its row is rewritten R ticks after it was
+    sent (tested against rings one row too small)."""
+    lag = 0
+    for d in deliveries:
+        for b in range(len(d.count)):
+            m = int(d.count[b])
+            if m:
+                lag = max(lag, int(np.max(np.ceil(d.due[b, :m] / dt) - d.src[b, :m])))
+    return 1 << max(4, (min(lag, n) + 4).bit_length())
 
 
 @kernel(inline=True)
 def _store(hist: np.ndarray, k: int, t: float, o: TickOut) -> None:
-    h = hist[k]
+    """The state ``o`` sent at tick ``k``, time ``t`` [s], into its row of the ring ``hist``."""
+    h = hist[k & (hist.shape[0] - 1)]
     write_fields(h, t, o)
     ok = True
     for i in range(N_FIELDS):
@@ -176,18 +194,21 @@ def _offer(rx: np.ndarray, hist: np.ndarray, j: int, reason: int, at: float, max
     if reason != 0:
         rx[REJECTED + reason - 1] += 1
         return
+    h = hist[j & (hist.shape[0] - 1)]
     has = rx[HAS_LATEST] != 0.0
-    if hist[j, H_T] < at - max_age and has:
+    if h[H_T] < at - max_age and has:
         rx[REJECTED + STALE] += 1
         return
     if has and j <= rx[LATEST]:
         rx[REJECTED + (DUPLICATE if j == rx[LATEST] else STALE)] += 1
         return
-    if hist[j, H_FINITE] == 0.0:
+    if h[H_FINITE] == 0.0:
         rx[REJECTED + NON_FINITE] += 1
         return
     rx[HAS_LATEST], rx[LATEST], rx[ARRIVAL] = 1.0, j, at
     rx[ACCEPTED] += 1
+    for i in range(HISTORY):
+        rx[NEWEST + i] = h[i]
 
 
 @kernel(inline=True)
@@ -202,18 +223,18 @@ def _deliver(rx: np.ndarray, hist: np.ndarray, d: Deliveries, b: int, i: int, k:
 
 
 @kernel(inline=True)
-def _remote(rx: np.ndarray, hist: np.ndarray) -> tuple[bool, Remote, float, float]:
+def _remote(rx: np.ndarray) -> tuple[bool, Remote, float, float]:
     """The newest accepted state (``Side.step``'s view of ``Receiver.newest``)."""
-    j = int(rx[LATEST]) if rx[HAS_LATEST] != 0.0 else 0
-    h = hist[j]
     if rx[HAS_LATEST] == 0.0:
         return False, no_remote(), 0.0, 0.0
+    h = rx[NEWEST : NEWEST + HISTORY]
     return True, remote_fields(h), h[H_T], rx[ARRIVAL]
 
 
 class Lanes(NamedTuple):
     """The buffers of LANES runs of one config, each run's on the first axis: the sides' logs
-    (B, LOG_WIDTH, N), references (B, 8, N), sent states (B, N, HISTORY) and receivers
+    (B, LOG_WIDTH, N), references (B, 8, N), sent states (B, R, HISTORY: a ring of
+    ``ring_size`` rows, not one a tick, so that it stays in cache) and receivers
     (B, RX_STATE); the sides' state vectors (B, SIDE_STATE) and controller states (each
     ``CtrlState`` array with a run axis in front); the deliveries to the master (s2m) and to
     the slave (m2s); which runs still go (B,), each run's next delivery to the master and to
@@ -253,9 +274,9 @@ def _tick(km: SideK, ks: SideK, L: Lanes, b: int, k: int, t: float, max_age: flo
     rx_m, rx_s, hm, hs = L.rx_m[b], L.rx_s[b], L.hist_m[b], L.hist_s[b]
     L.cursor[b, 0] = _deliver(rx_m, hs, L.s2m, b, L.cursor[b, 0], k, t, max_age)
     L.cursor[b, 1] = _deliver(rx_s, hm, L.m2s, b, L.cursor[b, 1], k, t, max_age)
-    has, r, r_t, at = _remote(rx_m, hs)
+    has, r, r_t, at = _remote(rx_m)
     om = side_control(km, _lane(L.s_m, L.c_m, b), t, has, r, r_t, at, L.log_m[b, :, k])
-    has, r, r_t, at = _remote(rx_s, hm)
+    has, r, r_t, at = _remote(rx_s)
     os_ = side_control(ks, _lane(L.s_s, L.c_s, b), t, has, r, r_t, at, L.log_s[b, :, k])
     _store(hm, k, t, om)
     _store(hs, k, t, os_)
@@ -342,9 +363,10 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
     pad = LANES - nl
     s_m, s_s = np.stack([master.st.s] * LANES), np.stack([slave.st.s] * LANES)
     c_m, c_s = _stack([master.st.ctrl] * LANES), _stack([slave.st.ctrl] * LANES)
-    L = Lanes(log_m, log_s, np.empty((nl, 8, n)), np.empty((nl, n, HISTORY)), np.empty((nl, n, HISTORY)),
-              np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s, c_m, c_s,
-              _deliveries([p[1] for p in plans]), _deliveries([p[0] for p in plans]),
+    s2m, m2s = _deliveries([p[1] for p in plans]), _deliveries([p[0] for p in plans])
+    r = ring_size([s2m, m2s], n, dt)  # measured: 4-5 % of the loop against one row a tick (2 x 26 MB a batch)
+    L = Lanes(log_m, log_s, np.empty((nl, 8, n)), np.empty((nl, r, HISTORY)), np.empty((nl, r, HISTORY)),
+              np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s, c_m, c_s, s2m, m2s,
               np.array([True] * nl + [False] * pad), np.zeros((LANES, 2), dtype=np.int64), np.zeros((LANES, 3)),
               np.empty((4, LANES)), np.empty((2, LANES)))  # fmt: skip
     vmax, emax = cfg.sim.max_joint_speed, cfg.sim.max_task_error

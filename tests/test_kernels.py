@@ -106,6 +106,25 @@ def test_the_cases_reach_what_they_are_for() -> None:
     assert runs[("lossy", "anfis-dob")].channel["m2s"]["dropped"]["loss"] > 0
 
 
+@pytest.mark.parametrize("case", ["watchdog", "lossy"])
+def test_the_ring_of_sent_states_is_large_enough_and_no_larger_matters(case: str, monkeypatch) -> None:
+    """The loop keeps the sent states in a ring of ``ring_size`` rows: a ring as long as the run
+    gives the same bits, and one a quarter the size (rows rewritten before their packets
+    arrive) does not, so the comparisons above would catch a ring too small."""
+    from common import lockstep
+
+    cfg = from_dict(CASES[case])
+    ref = simulate(cfg, "anfis-dob", seed=7)
+    size = lockstep.ring_size
+    sizes = []
+    monkeypatch.setattr(lockstep, "ring_size", lambda d, n, dt: sizes.append(size(d, n, dt)) or 1 << n.bit_length())
+    _assert_same(simulate(cfg, "anfis-dob", seed=7), ref, f"{case}: a ring as long as the run")
+    assert sizes[0] < len(ref.t)  # the ring is shorter than the run
+    monkeypatch.setattr(lockstep, "ring_size", lambda d, n, dt: size(d, n, dt) // 4)
+    small = simulate(cfg, "anfis-dob", seed=7)
+    assert not np.array_equal(small.slave["q"], ref.slave["q"])
+
+
 @pytest.mark.skipif(jit.python_mode(), reason="numba is off: nothing to compare against")
 def test_compiled_kernels_are_bit_identical_to_the_same_source_run_as_python(tmp_path: Path) -> None:
     out = tmp_path / "python.pkl"
