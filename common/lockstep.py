@@ -166,7 +166,7 @@ def ring_size(deliveries: list[Deliveries], n: int, dt: float) -> int:
     packet's lag from its send tick to the tick it is offered at. A packet due at ``due`` [s]
     is offered by tick ceil(due / dt) + 2 at the latest (the deliveries go in due order, one
     tick's at a time), never after tick n - 1, and its row is rewritten R ticks after it was
-    sent (tested against rings one row too small)."""
+    sent (tested: a ring a quarter the size changes the results)."""
     lag = 0
     for d in deliveries:
         for b in range(len(d.count)):
@@ -364,7 +364,7 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
     s_m, s_s = np.stack([master.st.s] * LANES), np.stack([slave.st.s] * LANES)
     c_m, c_s = _stack([master.st.ctrl] * LANES), _stack([slave.st.ctrl] * LANES)
     s2m, m2s = _deliveries([p[1] for p in plans]), _deliveries([p[0] for p in plans])
-    r = ring_size([s2m, m2s], n, dt)  # measured: 4-5 % of the loop against one row a tick (2 x 26 MB a batch)
+    r = ring_size([s2m, m2s], n, dt)  # one row a tick was 2 x 26 MB a batch: ~2 % of a sweep run (measured)
     L = Lanes(log_m, log_s, np.empty((nl, 8, n)), np.empty((nl, r, HISTORY)), np.empty((nl, r, HISTORY)),
               np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s, c_m, c_s, s2m, m2s,
               np.array([True] * nl + [False] * pad), np.zeros((LANES, 2), dtype=np.int64), np.zeros((LANES, 3)),
