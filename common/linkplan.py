@@ -83,19 +83,28 @@ SHIFTS = 64  # moves a packet, on average, past which ``stable_order`` leaves th
 
 def stable_order(due: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """``np.argsort(due, kind="stable")`` of the due times (n,) [s] of packets sent every
-    ``dt`` [s], and ``due`` in that order. A counting sort by the tick each is due in (about
-    one packet a tick), then an insertion sort within the ticks: linear, where numpy's takes
-    0.48 ms for 20,000 of the paper's delays (measured: 0.21). numpy sorts a NaN or an
-    infinity, a spread of over 4 n ticks, or more than SHIFTS moves a packet."""
-    n = len(due)
-    if n and not python_mode():
-        lo, hi = float(np.min(due)), float(np.max(due))  # NaN if any is
-        if math.isfinite(lo) and math.isfinite(hi) and (hi - lo) / dt < 4 * n:
-            order, keys, start = np.empty(n, np.int64), np.empty(n), np.zeros(int((hi - lo) / dt) + 3, np.int64)
-            if _bucket_order(due, lo, dt, start, order, keys, SHIFTS * n):
-                return order, keys
+    ``dt`` [s], and ``due`` in that order: ``bucket_order``'s where it applies, else numpy's
+    (measured: 0.21 against 0.48 ms for 20,000 of the paper's delays)."""
+    fast = bucket_order(due, dt)
+    if fast is not None:
+        return fast
     order = np.argsort(due, kind="stable").astype(np.int64)
     return order, due[order]
+
+
+def bucket_order(due: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """``stable_order`` by a counting sort over the tick each packet is due in (about one
+    packet a tick), then an insertion sort within the ticks: linear. None (numpy must sort)
+    for a NaN or an infinity, a spread of over 4 n ticks, more than SHIFTS moves a packet,
+    no packets, or kernels run as Python."""
+    n = len(due)
+    if not n or python_mode():
+        return None
+    lo, hi = float(np.min(due)), float(np.max(due))  # NaN if any is
+    if not (math.isfinite(lo) and math.isfinite(hi) and (hi - lo) / dt < 4 * n):
+        return None
+    order, keys, start = np.empty(n, np.int64), np.empty(n), np.zeros(int((hi - lo) / dt) + 3, np.int64)
+    return (order, keys) if _bucket_order(due, lo, dt, start, order, keys, SHIFTS * n) else None
 
 
 @kernel

@@ -81,9 +81,14 @@ def delay_stats(delays: np.ndarray, law: DelayParams) -> dict[str, Any]:
     keyed on the values' bytes (an exact match): the runs of a sweep that differ only in
     the controller share their channel's delays (``common.lockstep.channel_plans``), and
     the sort and the KS test take ~1.7 ms a direction. Not kept beyond KEEP_TICKS delays."""
-    if len(delays) > KEEP_TICKS:
-        return _delay_stats(delays, law)
-    return dict(_kept_delay_stats(law, np.ascontiguousarray(delays, dtype=float).tobytes()))
+    key = _key(delays)
+    return _delay_stats(delays, law) if key is None else dict(_kept_delay_stats(law, key))
+
+
+def _key(delays: np.ndarray) -> bytes | None:
+    """The exact key under which a function of the delays (n,) [s] is kept: their bytes;
+    None beyond KEEP_TICKS delays (not kept)."""
+    return None if len(delays) > KEEP_TICKS else np.ascontiguousarray(delays, dtype=float).tobytes()
 
 
 @lru_cache(maxsize=2 * LANES)  # both directions of a batch's runs
@@ -111,9 +116,8 @@ def _delay_stats(delays: np.ndarray, law: DelayParams) -> dict[str, Any]:
 def median_delay(delays: np.ndarray) -> float:
     """``np.median`` of the applied delays (n,) [s], kept like ``delay_stats`` (the runs
     that differ only in the controller share it; ~0.27 ms for 20,000 delays)."""
-    if len(delays) > KEEP_TICKS:
-        return float(np.median(delays))
-    return _kept_median(np.ascontiguousarray(delays, dtype=float).tobytes())
+    key = _key(delays)
+    return float(np.median(delays)) if key is None else _kept_median(key)
 
 
 @lru_cache(maxsize=2 * LANES)

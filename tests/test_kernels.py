@@ -14,7 +14,7 @@ import pytest
 from common import jit
 from common.channel import LinkParams
 from common.config import from_dict
-from common.linkplan import SHIFTS, _bucket_order, _plan_per_packet, plan, stable_order
+from common.linkplan import _plan_per_packet, bucket_order, plan, stable_order
 from common.lockstep import SimResult, simulate, simulate_lanes
 from common.stepwise import simulate_stepwise
 
@@ -107,7 +107,7 @@ def test_the_cases_reach_what_they_are_for() -> None:
 
 
 @pytest.mark.parametrize("case", ["watchdog", "lossy"])
-def test_the_ring_of_sent_states_is_large_enough_and_no_larger_matters(case: str, monkeypatch) -> None:
+def test_the_ring_of_sent_states_is_large_enough_and_its_size_matters(case: str, monkeypatch) -> None:
     """The loop keeps the sent states in a ring of ``ring_size`` rows: a ring as long as the run
     gives the same bits, and one a quarter the size (rows rewritten before their packets
     arrive) does not, so the comparisons above would catch a ring too small."""
@@ -187,14 +187,8 @@ def test_the_deliveries_order_is_numpys_stable_argsort() -> None:
         assert np.array_equal(order, np.argsort(due, kind="stable")) and order.dtype == np.int64
         assert np.array_equal(ordered, due[order], equal_nan=True)
     if not jit.python_mode():  # which path each took
-        for due, fast in cases:
-            lo, hi = np.min(due), np.max(due)
-            if not (np.isfinite(lo) and (hi - lo) / dt < 4 * due.size):
-                assert not fast
-                continue
-            start = np.zeros(int((hi - lo) / dt) + 3, np.int64)
-            order, keys = np.empty(due.size, np.int64), np.empty(due.size)
-            assert _bucket_order(due, lo, dt, start, order, keys, SHIFTS * due.size) == fast
+        for i, (due, fast) in enumerate(cases):
+            assert (bucket_order(due, dt) is not None) == fast, i
 
 
 def test_a_queue_limit_the_vectorized_draw_would_break_falls_back_to_per_packet() -> None:
