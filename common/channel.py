@@ -43,6 +43,9 @@ if TYPE_CHECKING:  # scipy.stats is imported only where a law is evaluated: ~2 s
     from scipy import stats
 
 
+ERF_ONE = 6.0  # scipy.special.erf(u) == 1.0 exactly for every u >= this (from ~5.9216 on; tested)
+
+
 @lru_cache(maxsize=1)
 def special() -> ModuleType:
     """``scipy.special``, imported on first use: ~0.3 s of start-up that a side process, which
@@ -139,7 +142,21 @@ def foldnorm_cdf(c: float, scale: float, x: np.ndarray) -> np.ndarray:
     generic argument handling: 0 at and below 0, 1 at +inf, NaN for NaN; ``x`` (n,) [s]."""
     erf, r2 = special().erf, math.sqrt(2.0)
     z = np.asarray(x, dtype=float) / scale
-    out = 0.5 * (erf((z - c) / r2) + erf((z + c) / r2))
+    below = erf((z - c) / r2)
+    if c == 0.0:  # z - 0 and z + 0 are the same numbers (but at -0, which is set to 0 below)
+        above = below
+    else:
+        # erf is exactly 1 from ERF_ONE on (tested): the mirror term of a law far from 0,
+        # as the paper's 0.1 s against 0.01 s is, costs nothing (~40 % of the call).
+        u = (z + c) / r2
+        near = u < ERF_ONE  # False for NaN, which stays NaN through ``below``
+        if near.all():
+            above = erf(u)
+        else:
+            above = np.ones_like(u)
+            if near.any():
+                above[near] = erf(u[near])
+    out = 0.5 * (below + above)
     out[z <= 0.0] = 0.0
     return out
 

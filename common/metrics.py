@@ -49,6 +49,7 @@ from common.channel import DelayParams
 from common.config import Config
 from common.impedance import ideal_error_trajectory
 from common.lockstep import KEEP_TICKS, LANES, SimResult
+from common.quantiles import sorted_percentiles
 from common.transparency import transparency
 
 
@@ -102,8 +103,8 @@ def _delay_stats(delays: np.ndarray, law: DelayParams) -> dict[str, Any]:
         out.update(mean=None, std=None, p50=None, p99=None, ks_stat=None, ks_pvalue=None)
         return out
     ordered = np.sort(delays)  # once: the percentiles and the KS test both read it
-    p50, p99 = np.percentile(ordered, [50, 99])
-    out.update(mean=float(np.mean(delays)), std=float(np.std(delays)), p50=float(p50), p99=float(p99))
+    p50, p99 = sorted_percentiles(ordered, (50, 99))
+    out.update(mean=float(np.mean(delays)), std=float(np.std(delays)), p50=p50, p99=p99)
     cdf = law.cdf()
     if cdf is None:
         out.update(ks_stat=None, ks_pvalue=None)

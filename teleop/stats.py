@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -11,26 +10,7 @@ from typing import Any
 
 import numpy as np
 
-
-def percentiles(a: np.ndarray, qs: Sequence[float]) -> list[float]:
-    """``np.percentile(a, qs)`` (its default, linear method), bit for bit, without its ~200 us
-    of machinery a call (measured on the 2 GHz Xeon VM): one ``np.partition`` on the few order
-    statistics needed. ``a`` (n,), n >= 1, not modified; NaN anywhere gives NaN, as numpy."""
-    n = len(a)
-    if math.isnan(float(np.max(a))):
-        return [math.nan for _ in qs]
-    spots = []
-    for q in qs:
-        v = (n - 1) * (q / 100)
-        lo = min(max(math.floor(v), 0), n - 1)
-        spots.append((v, lo, min(lo + 1, n - 1)))
-    p = np.partition(a, sorted({i for _, lo, hi in spots for i in (lo, hi)}))
-    out = []
-    for v, lo, hi in spots:
-        x, y, g = float(p[lo]), float(p[hi]), v - lo
-        d = y - x
-        out.append(y - d * (1 - g) if g >= 0.5 else x + d * g)  # numpy's _lerp
-    return out
+from common.quantiles import percentiles
 
 
 def summary(values: Sequence[float] | np.ndarray) -> dict[str, float | int | None]:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from common.channel import DelayParams, LinkParams, draw_delay, load_delay_trace, standard_pareto
+from common.channel import ERF_ONE, DelayParams, LinkParams, draw_delay, load_delay_trace, standard_pareto
 from common.codec import KIND_MASTER, CodecError, StateMsg, decode, encode
 from common.config import ConfigError, from_dict
 from common.link import SimLink
@@ -61,7 +61,15 @@ def test_closed_form_laws_match_their_distribution(p: DelayParams) -> None:
     assert stats.kstest(_delays(p), p.distribution().cdf).pvalue > 0.01
 
 
-@pytest.mark.parametrize("p", [DelayParams(), DelayParams(mean=0.005, std=0.01), DelayParams(mean=0.0, std=0.02)])
+@pytest.mark.parametrize(
+    "p",
+    [
+        DelayParams(),
+        DelayParams(mean=0.05, std=0.01),
+        DelayParams(mean=0.005, std=0.01),
+        DelayParams(mean=0.0, std=0.02),
+    ],
+)
 def test_normal_law_cdf_is_scipys_foldnorm_bit_for_bit(p: DelayParams) -> None:
     """The metrics' closed-form cdf of |N(mean, std)| gives scipy's foldnorm values exactly,
     edges included (0 and below, +inf, NaN)."""
@@ -70,6 +78,16 @@ def test_normal_law_cdf_is_scipys_foldnorm_bit_for_bit(p: DelayParams) -> None:
     mine, ref = p.cdf()(x), p.distribution().cdf(x)
     assert np.array_equal(mine, ref, equal_nan=True)
     assert np.isnan(mine[-1]) and mine[-3] == 1.0 and mine[-2] == 0.0
+
+
+def test_erf_is_exactly_one_from_where_the_cdf_stops_evaluating_it() -> None:
+    """``foldnorm_cdf`` takes the mirror term erf(u) as 1 for u >= ERF_ONE: scipy's erf must
+    give exactly 1.0 there (and is below 1 a little earlier, so the bound is not vacuous)."""
+    from scipy import special
+
+    u = np.concatenate([np.linspace(ERF_ONE, 40.0, 200_001), [1e3, 1e300, np.inf]])
+    assert np.all(special.erf(u) == 1.0)
+    assert special.erf(5.9) < 1.0
 
 
 def test_law_cdf_is_the_distributions_where_no_closed_form_is_kept() -> None:

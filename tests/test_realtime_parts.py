@@ -13,7 +13,7 @@ import zenoh
 from channel.scheduler import ReleaseLoop
 from teleop import origin
 from teleop.clock import Recent, RunClock, Ticker
-from teleop.stats import percentiles, summary
+from teleop.stats import summary
 
 
 def test_ticks_are_due_on_absolute_deadlines_without_drift() -> None:
@@ -138,20 +138,9 @@ def test_recent_keeps_the_last_n_values_oldest_first() -> None:
     assert r.values()[0] == 7.0
 
 
-@pytest.mark.parametrize("n", [1, 2, 3, 10, 99, 100, 101, 1000, 4321])
-def test_percentiles_are_numpys_bit_for_bit(n: int) -> None:
-    """The status's cheap percentiles must be the numbers ``np.percentile`` gives, exactly."""
-    rng = np.random.default_rng(n)
-    qs = (0, 1, 25, 33.3, 50, 75, 99, 99.9, 100)
-    for a in (rng.normal(100.0, 30.0, n), rng.integers(0, 4, n).astype(float), np.full(n, 7.5)):
-        before = a.copy()
-        assert percentiles(a, qs) == [float(v) for v in np.percentile(a, qs)]
-        assert np.array_equal(a, before)  # not sorted in place
-    a = rng.normal(size=n)
-    a[n // 2] = np.nan
-    assert all(np.isnan(percentiles(a, (50, 99))))
-    s = summary(rng.normal(size=n))
-    assert s["count"] == n and s["p50"] <= s["p99"] <= s["max"]
+def test_summary_orders_its_percentiles() -> None:
+    s = summary(np.random.default_rng(3).normal(size=101))
+    assert s["count"] == 101 and s["p50"] <= s["p99"] <= s["max"]
 
 
 def test_a_status_is_kept_within_one_page_on_its_topic_and_in_its_checkpoint(two_sessions, tmp_path) -> None:
