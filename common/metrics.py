@@ -48,6 +48,7 @@ import numpy as np
 from common.channel import DelayParams
 from common.config import Config
 from common.impedance import ideal_error_trajectory
+from common.jit import kernel
 from common.lockstep import KEEP_TICKS, LANES, SimResult
 from common.quantiles import sorted_percentiles
 from common.transparency import transparency
@@ -61,18 +62,29 @@ def rms_norm(v: np.ndarray) -> float:
 
 
 def impedance_error(
-    cfg: Config, side: dict[str, np.ndarray], xd: np.ndarray, dxd: np.ndarray, t: np.ndarray | None = None
+    cfg: Config,
+    side: dict[str, np.ndarray],
+    xd: np.ndarray,
+    dxd: np.ndarray,
+    t: np.ndarray | None = None,
+    periods: np.ndarray | None = None,
 ) -> np.ndarray:
-    """x - x_ideal, (N, 2) [m], for one side's log; ``t`` (N,) [s] when ticks may have gaps."""
+    """x - x_ideal, (N, 2) [m], for one side's log; ``t`` (N,) [s] when ticks may have gaps, or
+    their ``tick_periods`` (N,) when the caller has them (both sides of a run share them)."""
     e = side["x"] - xd
     if len(e) == 0:
         return e
     de0 = side["dx"][0] - dxd[0]
-    periods = None
-    if t is not None and len(t) > 1:
-        periods = np.append(np.maximum(1, np.round(np.diff(t) / cfg.sim.dt)), 1).astype(int)
+    if periods is None and t is not None:
+        periods = tick_periods(t, cfg.sim.dt)
     e_ideal = ideal_error_trajectory(cfg.impedance, cfg.sim.dt, tuple(e[0]), tuple(de0), side["f_ext"], periods)
     return e - e_ideal
+
+
+def tick_periods(t: np.ndarray, dt: float) -> np.ndarray | None:
+    """How many periods ``dt`` [s] each tick of ``t`` (N,) [s] held until the next (the last: 1),
+    (N,) int; None for fewer than two ticks (the default: one period each)."""
+    return np.append(np.maximum(1, np.round(np.diff(t) / dt)), 1).astype(int) if len(t) > 1 else None
 
 
 def delay_stats(delays: np.ndarray, law: DelayParams) -> dict[str, Any]:
@@ -144,9 +156,10 @@ def compute(cfg: Config, r: SimResult) -> dict[str, Any]:
     """The metrics dict of one run (JSON-ready: NaN becomes None)."""
     m, s = r.master, r.slave
     has_dob = r.controller in ("anfis-dob", "dob")
+    periods = tick_periods(r.t, cfg.sim.dt)
     out: dict[str, Any] = {
-        "slave_impedance_rmse_m": rms_norm(impedance_error(cfg, s, s["xd"], s["dxd"], r.t)),
-        "master_impedance_rmse_m": rms_norm(impedance_error(cfg, m, m["xd"], m["dxd"], r.t)),
+        "slave_impedance_rmse_m": rms_norm(impedance_error(cfg, s, s["xd"], s["dxd"], periods=periods)),
+        "master_impedance_rmse_m": rms_norm(impedance_error(cfg, m, m["xd"], m["dxd"], periods=periods)),
         "master_slave_rmse_m": rms_norm(m["x"] - s["x"]),
         "slave_path_rmse_m": rms_norm(s["x"] - r.xd),
         "force_rmse_n": rms_norm(m["f_coupling"] - s["f_coupling"]),
@@ -186,7 +199,7 @@ def exchange(cfg: Config, r: SimResult) -> dict[str, Any]:
     i0 = n - max(1, n // 4)
     src = t[i0:] - lag
     keep = src >= t[0]
-    j = np.searchsorted(t, src[keep] + 1e-9, side="right") - 1  # the master's tick at t - lag
+    j = last_at_or_before(t, src[keep] + 1e-9)  # the master's tick at t - lag
     # Column by column: fancy indexing of the (N, 2) column-major logs is ~5x slower.
     drift = [m["x"][:, c][j] - s["x"][i0:, c][keep] for c in (0, 1)]
     w = np.diff(t, append=t[-1] + cfg.sim.dt)  # each tick's power held until the next tick
@@ -201,7 +214,8 @@ def exchange(cfg: Config, r: SimResult) -> dict[str, Any]:
             p_s = -dot("ij,ij->i", f_e, s["dx"])
         else:  # the paper's coupling with a physical environment: nothing reaches the slave by the channel
             p_s = np.zeros(n)
-        channel = np.cumsum((p_m + p_s) * w)
+        channel = np.empty(n)
+        _running_sum(p_m, p_s, w, channel)
     return {
         "position_drift_m": float(np.hypot(drift[0].mean(), drift[1].mean())) if len(drift[0]) else None,
         "operator_energy_j": float(dot("ij,ij->i", m["f_meas"], m["dx"]) @ w),
@@ -209,6 +223,36 @@ def exchange(cfg: Config, r: SimResult) -> dict[str, Any]:
         "channel_energy_j": None if channel is None else float(channel[-1]),
         "channel_energy_min_j": None if channel is None else float(np.min(np.append(channel, 0.0))),
     }
+
+
+def last_at_or_before(t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """For each x[i], the index of the last t <= x[i] (-1 where none), (M,) int64:
+    ``np.searchsorted(t, x, side="right") - 1`` (tested equal) for ascending ticks ``t`` (N,)
+    [s] and ascending finite ``x`` (M,) [s], in one pass over both (numpy's binary searches
+    took ~90 us for a run's last quarter)."""
+    out = np.empty(len(x), dtype=np.int64)
+    _merge_search(t, np.ascontiguousarray(x, dtype=float), out)
+    return out
+
+
+@kernel
+def _merge_search(t: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    p, n = 0, len(t)
+    for i in range(len(x)):
+        while p < n and t[p] <= x[i]:
+            p += 1
+        out[i] = p - 1
+
+
+@kernel
+def _running_sum(a: np.ndarray, b: np.ndarray, w: np.ndarray, out: np.ndarray) -> None:
+    """out = np.cumsum((a + b) * w) of (N,) arrays, the same bits (numpy accumulates in order),
+    without its two temporaries."""
+    acc = 0.0
+    for i in range(len(w)):
+        v = (a[i] + b[i]) * w[i]
+        acc = v if i == 0 else acc + v
+        out[i] = acc
 
 
 def _clean(v: Any) -> Any:

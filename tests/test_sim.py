@@ -155,3 +155,26 @@ def test_ks_of_sorted_delays_equals_scipy_kstest() -> None:
         x = np.abs(rng.normal(0.1, 0.01, n)) + shift
         ref = stats.kstest(x, law.cdf)
         assert ks_sorted(np.sort(x), law.cdf) == (ref.statistic, ref.pvalue)
+
+
+def test_the_metrics_search_and_running_sum_are_numpys() -> None:
+    """``last_at_or_before`` is ``np.searchsorted(t, x, "right") - 1`` on ascending ticks (ties,
+    gaps, and x before the first and after the last tick included); ``_running_sum`` is
+    ``np.cumsum((a + b) * w)``, bit for bit (the channel energy's sign at 0 included)."""
+    from common.metrics import _running_sum, last_at_or_before
+
+    rng = np.random.default_rng(8)
+    t = np.cumsum(rng.integers(1, 4, 3000)) * 1e-3  # ticks with gaps
+    for x in (np.sort(rng.uniform(-0.5, t[-1] + 0.5, 1000)), t[500:900] - 0.1 + 1e-9, t.copy(), t[:0]):
+        assert np.array_equal(last_at_or_before(t, x), np.searchsorted(t, x, side="right") - 1)
+    assert last_at_or_before(t[:0], np.array([1.0])).tolist() == [-1]
+    for a, b in (
+        (rng.normal(size=5000), rng.normal(size=5000)),
+        (-np.zeros(5), np.zeros(5)),
+        (np.zeros(1), -np.zeros(1)),
+    ):
+        w = rng.uniform(0.5, 2.0, len(a))
+        out = np.empty(len(a))
+        _running_sum(a, b, w, out)
+        ref = np.cumsum((a + b) * w)
+        assert np.array_equal(out, ref) and np.array_equal(np.signbit(out), np.signbit(ref))
