@@ -28,7 +28,8 @@ from common.controller import CtrlState
 from common.coupling import Remote, no_remote
 from common.fuzzy import BasisState
 from common.jit import kernel
-from common.linkplan import CORRUPT_REASONS, DROP_CAUSES, Plan, plan
+from common.lanelinks import M2S, S2M, Deliveries, links
+from common.linkplan import CORRUPT_REASONS, Plan, plan
 from common.receiver import MAX_AGE_S
 from common.safety import TRIPPED_TICKS, TRIPS
 from common.scenario import DesiredPath
@@ -139,16 +140,6 @@ KEEP_TICKS = 200_000  # the longest run whose plans and delay statistics are kep
 _kept_plans = lru_cache(maxsize=LANES)(_channel_plans)
 
 
-class Deliveries(NamedTuple):
-    """One direction's deliveries (``Plan.due``, ``src``, ``reason``) of each of B runs, padded
-    to the longest (B, D), and how many each run has (B,)."""
-
-    due: np.ndarray
-    src: np.ndarray
-    reason: np.ndarray
-    count: np.ndarray
-
-
 # Each sent state as the receiver sees it: the packet's fields (``common.codec``: send time,
 # then the 18 values, written by ``write_fields``) and whether every one is finite.
 H_T, H_FINITE, HISTORY = 0, N_FIELDS, N_FIELDS + 1
@@ -159,21 +150,6 @@ REJECTS = (*CORRUPT_REASONS, "non_finite", "stale", "duplicate")
 NON_FINITE, STALE, DUPLICATE = 3, 4, 5
 NEWEST = REJECTED + len(REJECTS)
 RX_STATE = NEWEST + HISTORY
-
-
-def ring_size(deliveries: list[Deliveries], n: int, dt: float) -> int:
-    """Rows for the ring of sent states of an ``n``-tick run (a power of 2): more than any
-    packet's lag from its send tick to the tick it is offered at. A packet due at ``due`` [s]
-    is offered by tick ceil(due / dt) + 2 at the latest (the deliveries go in due order, one
-    tick's at a time), never after tick n - 1, and its row is rewritten R ticks after it was
-    sent (tested: a ring a quarter the size changes the results)."""
-    lag = 0
-    for d in deliveries:
-        for b in range(len(d.count)):
-            m = int(d.count[b])
-            if m:
-                lag = max(lag, int(np.max(np.ceil(d.due[b, :m] / dt) - d.src[b, :m])))
-    return 1 << max(4, (min(lag, n) + 4).bit_length())
 
 
 @kernel(inline=True)
@@ -363,8 +339,8 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
     pad = LANES - nl
     s_m, s_s = np.stack([master.st.s] * LANES), np.stack([slave.st.s] * LANES)
     c_m, c_s = _stack([master.st.ctrl] * LANES), _stack([slave.st.ctrl] * LANES)
-    links = _links(plans, n, dt)
-    s2m, m2s, r = links.s2m, links.m2s, links.ring
+    kept = links(plans, n, dt, LANES)
+    s2m, m2s, r = kept.s2m, kept.m2s, kept.ring
     L = Lanes(log_m, log_s, np.empty((nl, 8, n)), np.empty((nl, r, HISTORY)), np.empty((nl, r, HISTORY)),
               np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s, c_m, c_s, s2m, m2s,
               np.array([True] * nl + [False] * pad), np.zeros((LANES, 2), dtype=np.int64), np.zeros((LANES, 3)),
@@ -384,9 +360,10 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
             dxd=refs[b, 2:4, :steps].T.copy(order="K"),
             master=split_columns(log_m[b, :, :steps].T, refs[b, 0:4, :steps].T),
             slave=split_columns(log_s[b, :, :steps].T, refs[b, 4:8, :steps].T),
-            delays_m2s=links.delays(b, M2S, steps),
-            delays_s2m=links.delays(b, S2M, steps),
-            channel={"m2s": links.stats(b, M2S, steps, rx_s[b]), "s2m": links.stats(b, S2M, steps, rx_m[b])},
+            delays_m2s=kept.delays(b, M2S, steps),
+            delays_s2m=kept.delays(b, S2M, steps),
+            channel={"m2s": kept.stats(b, M2S, steps, int(rx_s[b, RECEIVED])),
+                     "s2m": kept.stats(b, S2M, steps, int(rx_m[b, RECEIVED]))},
             receivers={"master": _rx_stats(rx_m[b]), "slave": _rx_stats(rx_s[b])},
             safety={"master": safety_of(s_m[b], dt), "slave": safety_of(s_s[b], dt)},
             diverged=reason is not None,
@@ -401,116 +378,6 @@ def _stack(states: list[CtrlState]) -> CtrlState:
     n = [c.net for c in states]
     return CtrlState(BasisState(*(np.stack([getattr(x, f) for x in n]) for f in BasisState._fields)),
                      np.stack([c.dob for c in states]), np.stack([c.pid for c in states]))  # fmt: skip
-
-
-M2S, S2M = 0, 1  # a run's plans, (m2s, s2m), as ``channel_plans`` gives them
-
-
-@dataclass
-class _Links:
-    """What a batch's loop and results read of its runs' plans (``channel_plans``, one pair a
-    run): the deliveries to the master and to the slave, the ring's rows, and, kept as first
-    asked for, each run's applied delays and plan counts over the whole run. Kept for the next
-    batch of the same plans, as a cell's controllers run the same seeds one after the other
-    (measured: ~0.6 ms a run, two thirds of it saved)."""
-
-    plans: list[tuple[Plan, Plan]]
-    n: int
-    dt: float
-    s2m: Deliveries
-    m2s: Deliveries
-    ring: int
-    kept: dict[tuple[str, int, int], object]
-
-    def delays(self, b: int, way: int, steps: int) -> np.ndarray:
-        """``_delays`` of run ``b``'s plan ``way`` (M2S, S2M) over ``steps`` ticks, read-only."""
-        key = ("delays", b, way)
-        if steps != self.n or key not in self.kept:
-            d = _delays(self.plans[b][way], steps, self.dt)
-            d.flags.writeable = False  # as the kept ones, which the results of a cell share
-            if steps != self.n:
-                return d
-            self.kept[key] = d
-        return self.kept[key]  # type: ignore[return-value]
-
-    def stats(self, b: int, way: int, steps: int, rx: np.ndarray) -> dict[str, object]:
-        """``_link_stats`` of run ``b``'s plan ``way`` over ``steps`` ticks, its receiver ``rx``."""
-        p = self.plans[b][way]
-        if steps != self.n:
-            return _link_stats(steps, rx, _plan_counts(p, steps))
-        key = ("counts", b, way)
-        if key not in self.kept:
-            self.kept[key] = _plan_counts(p, steps)
-        return _link_stats(steps, rx, self.kept[key])  # type: ignore[arg-type]
-
-
-_last_links: list[_Links] = []  # the last batch's, at most one
-
-
-def _links(plans: list[tuple[Plan, Plan]], n: int, dt: float) -> _Links:
-    if _last_links:
-        last = _last_links[0]
-        same = len(last.plans) == len(plans) and all(a is b for a, b in zip(last.plans, plans))
-        if same and last.n == n and last.dt == dt:  # the same objects, held here: not a reused id
-            return last
-    s2m, m2s = _deliveries([p[S2M] for p in plans]), _deliveries([p[M2S] for p in plans])
-    # One ring row a tick was 2 x 26 MB a batch: ~2 % of a sweep run (measured).
-    links = _Links(plans, n, dt, s2m, m2s, ring_size([s2m, m2s], n, dt), {})
-    _last_links[:] = [links]
-    return links
-
-
-def _deliveries(plans: list[Plan]) -> Deliveries:
-    """The deliveries of up to LANES runs' plans, padded (``Deliveries``)."""
-    d = max(len(p.due) for p in plans)
-    due, src, reason = np.full((LANES, d), np.inf), np.zeros((LANES, d), np.int64), np.zeros((LANES, d), np.int64)
-    count = np.zeros(LANES, np.int64)
-    for b, p in enumerate(plans):
-        m = count[b] = len(p.due)
-        due[b, :m], src[b, :m], reason[b, :m] = p.due, p.src, p.reason
-    return Deliveries(due, src, reason, count)
-
-
-def _delays(p: Plan, steps: int, dt: float) -> np.ndarray:
-    """(send time [s], applied delay [s]) of each original sent in ``steps`` ticks and not dropped."""
-    k = np.flatnonzero(p.dropped[:steps] == 0)
-    out = np.empty((len(k), 2))
-    out[:, 0] = k * dt
-    out[:, 1] = p.delay[:steps] if len(k) == steps else p.delay[k]  # none dropped: a copy, not a gather
-    return out
-
-
-class PlanCounts(NamedTuple):
-    """What a plan did to the packets of the first ``steps`` ticks: copies made, deliveries of
-    them, originals corrupted, and originals dropped by cause (DROP_CAUSES)."""
-
-    copies: int
-    sent: int
-    corrupted: int
-    dropped: dict[str, int]
-
-
-def _plan_counts(p: Plan, steps: int) -> PlanCounts:
-    dropped = np.bincount(p.dropped[:steps], minlength=1 + len(DROP_CAUSES))
-    if steps == len(p.dropped):  # a run to its end: every delivery's packet was sent
-        copies, sent = np.count_nonzero(p.copy), len(p.src)
-    else:
-        before = p.src < steps
-        copies, sent = np.count_nonzero(p.copy & before), np.count_nonzero(before)
-    return PlanCounts(int(copies), int(sent), int(np.count_nonzero(p.corrupted[:steps])),
-                      {c: int(dropped[i + 1]) for i, c in enumerate(DROP_CAUSES) if dropped[i + 1]})  # fmt: skip
-
-
-def _link_stats(steps: int, rx: np.ndarray, c: PlanCounts) -> dict[str, object]:
-    delivered = int(rx[RECEIVED])
-    return {
-        "sent": steps,
-        "delivered": delivered,
-        "duplicated": c.copies,
-        "corrupted": c.corrupted,
-        "in_flight_at_end": c.sent - delivered,
-        "dropped": dict(c.dropped),
-    }
 
 
 def _rx_stats(rx: np.ndarray) -> dict[str, object]:

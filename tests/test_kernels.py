@@ -111,17 +111,20 @@ def test_the_ring_of_sent_states_is_large_enough_and_its_size_matters(case: str,
     """The loop keeps the sent states in a ring of ``ring_size`` rows: a ring as long as the run
     gives the same bits, and one a quarter the size (rows rewritten before their packets
     arrive) does not, so the comparisons above would catch a ring too small."""
-    from common import lockstep
+    from common import lanelinks
 
     cfg = from_dict(CASES[case])
     ref = simulate(cfg, "anfis-dob", seed=7)
-    size = lockstep.ring_size
+    size = lanelinks.ring_size
     sizes = []
-    monkeypatch.setattr(lockstep, "ring_size", lambda d, n, dt: sizes.append(size(d, n, dt)) or 1 << n.bit_length())
+    monkeypatch.setattr(lanelinks, "ring_size", lambda d, n, dt: sizes.append(size(d, n, dt)) or 1 << n.bit_length())
+    lanelinks.forget()  # the same seed's plans: the batch's ring would be kept from the run above
     _assert_same(simulate(cfg, "anfis-dob", seed=7), ref, f"{case}: a ring as long as the run")
     assert sizes[0] < len(ref.t)  # the ring is shorter than the run
-    monkeypatch.setattr(lockstep, "ring_size", lambda d, n, dt: size(d, n, dt) // 4)
+    monkeypatch.setattr(lanelinks, "ring_size", lambda d, n, dt: size(d, n, dt) // 4)
+    lanelinks.forget()
     small = simulate(cfg, "anfis-dob", seed=7)
+    lanelinks.forget()  # not left for the tests after this one
     assert not np.array_equal(small.slave["q"], ref.slave["q"])
 
 

@@ -186,26 +186,25 @@ def test_kept_delay_stats_are_the_computed_ones_and_not_shared() -> None:
 
 def test_a_batchs_links_are_kept_for_the_same_plans_only_and_equal_the_computed_ones() -> None:
     """The runs of a cell's controllers share their batch's deliveries, ring and per-run delays and
-    counts (``common.lockstep._links``): kept for the very same plans only, and equal to what each
+    counts (``common.lanelinks.links``): kept for the very same plans only, and equal to what each
     run's plan gives, for runs that end early too."""
-    from common import lockstep as ls
+    from common import lanelinks as ll
 
     cfg = load(None)
     lossy = replace(cfg.channel.m2s, loss=0.1, duplicate=0.05, corrupt=0.05)
     n, dt = 400, 1e-3
     plans = [channel_plans(lossy, cfg.channel.s2m, seed, n, dt) for seed in (1, 2)]
-    links = ls._links(plans, n, dt)
-    assert ls._links([channel_plans(lossy, cfg.channel.s2m, s, n, dt) for s in (1, 2)], n, dt) is links
-    assert ls._links(plans[:1], n, dt) is not links and ls._links(plans, n - 1, dt) is not links
-    rx = np.zeros(ls.RX_STATE)
-    rx[ls.RECEIVED] = 300
+    kept = ll.links(plans, n, dt, 8)
+    assert ll.links([channel_plans(lossy, cfg.channel.s2m, s, n, dt) for s in (1, 2)], n, dt, 8) is kept
+    for other in (ll.links(plans[:1], n, dt, 8), ll.links(plans, n - 1, dt, 8), ll.links(plans, n, dt, 4)):
+        assert other is not kept
     for b, pair in enumerate(plans):
         for way, p in enumerate(pair):
             for steps in (n, 123):
-                d = links.delays(b, way, steps)
-                assert np.array_equal(d, ls._delays(p, steps, dt)) and not d.flags.writeable
-                assert links.stats(b, way, steps, rx) == ls._link_stats(steps, rx, ls._plan_counts(p, steps))
-            links.stats(b, way, n, rx)["dropped"]["loss"] = -1  # a caller's change stays its own
-            assert links.stats(b, way, n, rx)["dropped"] == ls._plan_counts(p, n).dropped
-    assert ls._plan_counts(plans[0][ls.M2S], n).dropped["loss"] > 0
-    assert ls._plan_counts(plans[0][ls.M2S], n).copies > 0
+                d = kept.delays(b, way, steps)
+                assert np.array_equal(d, ll.delays(p, steps, dt)) and not d.flags.writeable
+                assert kept.stats(b, way, steps, 300) == ll.link_stats(steps, 300, ll.plan_counts(p, steps))
+            kept.stats(b, way, n, 300)["dropped"]["loss"] = -1  # a caller's change stays its own
+            assert kept.stats(b, way, n, 300)["dropped"] == ll.plan_counts(p, n).dropped
+    counts = ll.plan_counts(plans[0][ll.M2S], n)
+    assert counts.dropped["loss"] > 0 and counts.copies > 0 and counts.corrupted > 0
