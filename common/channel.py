@@ -43,7 +43,7 @@ if TYPE_CHECKING:  # scipy.stats is imported only where a law is evaluated: ~2 s
     from scipy import stats
 
 
-ERF_ONE = 6.0  # scipy.special.erf(u) == 1.0 exactly for every u >= this (from ~5.9216 on; tested)
+ERF_ONE = 6.0  # scipy.special.erf(u) == 1.0 exactly for every u >= this (tested; it is from ~5.9216 on)
 
 
 @lru_cache(maxsize=1)

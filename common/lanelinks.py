@@ -6,7 +6,8 @@ sent states in a ring of ``ring_size`` rows; afterwards each run reports the del
 channel applied and what its plan did to the packets. The runs of a sweep that differ only
 in the controller run the same seeds one after the other, with the very same plan objects
 (``common.lockstep.channel_plans`` keeps them), so ``links`` keeps the last batch's
-(measured: ~0.6 ms a run, two thirds of it saved).
+(measured: ~0.6 ms a run, two thirds of it saved), where the plans are kept: at most ~130 MB
+more for a batch of 200 s runs (the padded deliveries and the delays).
 """
 
 from __future__ import annotations
@@ -22,8 +23,10 @@ M2S, S2M = 0, 1  # a run's plans, (m2s, s2m), as ``common.lockstep.channel_plans
 
 
 class Deliveries(NamedTuple):
-    """One direction's deliveries (``Plan.due``, ``src``, ``reason``) of each of B runs, padded
-    to the longest (B, D), and how many each run has (B,)."""
+    """One direction's deliveries of each of B runs, padded to the longest (B, D): when each
+    leaves the channel (``Plan.due`` [s], +inf past a run's last), the tick of the packet it
+    delivers (``src``) and its corruption (``reason``, int); and how many each run has (B,).
+    Shared by the batches that ``links`` hands the same ``Links``: only ever read."""
 
     due: np.ndarray
     src: np.ndarray
@@ -47,24 +50,24 @@ class Links:
     deliveries to the master and to the slave, padded to ``lanes`` runs, the ring's rows, and,
     kept as first asked for, each run's applied delays and plan counts over the whole run."""
 
-    plans: list[tuple[Plan, Plan]]
+    plans: tuple[tuple[Plan, Plan], ...]
     n: int
     dt: float
     s2m: Deliveries
     m2s: Deliveries
     ring: int
-    kept: dict[tuple[str, int, int], object]
+    kept_delays: dict[tuple[int, int], np.ndarray]
+    kept_counts: dict[tuple[int, int], PlanCounts]
 
     def delays(self, b: int, way: int, steps: int) -> np.ndarray:
         """``delays`` of run ``b``'s plan ``way`` (M2S, S2M) over ``steps`` ticks, read-only."""
-        key = ("delays", b, way)
-        if steps != self.n or key not in self.kept:
+        if steps != self.n or (b, way) not in self.kept_delays:
             d = delays(self.plans[b][way], steps, self.dt)
             d.flags.writeable = False  # as the kept ones, which the results of a cell share
             if steps != self.n:
                 return d
-            self.kept[key] = d
-        return self.kept[key]  # type: ignore[return-value]
+            self.kept_delays[b, way] = d
+        return self.kept_delays[b, way]
 
     def stats(self, b: int, way: int, steps: int, delivered: int) -> dict[str, object]:
         """``link_stats`` of run ``b``'s plan ``way`` over ``steps`` ticks, of which its
@@ -72,18 +75,18 @@ class Links:
         p = self.plans[b][way]
         if steps != self.n:
             return link_stats(steps, delivered, plan_counts(p, steps))
-        key = ("counts", b, way)
-        if key not in self.kept:
-            self.kept[key] = plan_counts(p, steps)
-        return link_stats(steps, delivered, self.kept[key])  # type: ignore[arg-type]
+        if (b, way) not in self.kept_counts:
+            self.kept_counts[b, way] = plan_counts(p, steps)
+        return link_stats(steps, delivered, self.kept_counts[b, way])
 
 
 _last: list[Links] = []  # the last batch's, at most one
 
 
-def links(plans: list[tuple[Plan, Plan]], n: int, dt: float, lanes: int) -> Links:
+def links(plans: list[tuple[Plan, Plan]], n: int, dt: float, lanes: int, keep: bool = True) -> Links:
     """The batch's ``Links``: the last batch's again when it had the very same plan objects
-    (held there, so an equal id cannot be a new object's)."""
+    (held there, so an equal id cannot be a new object's). ``keep``: whether to keep this one
+    (no use where the plans themselves are drawn afresh each time: ``keeps_plans``)."""
     if _last:
         last = _last[0]
         same = len(last.plans) == len(plans) and all(a is b for a, b in zip(last.plans, plans))
@@ -91,8 +94,8 @@ def links(plans: list[tuple[Plan, Plan]], n: int, dt: float, lanes: int) -> Link
             return last
     s2m, m2s = deliveries([p[S2M] for p in plans], lanes), deliveries([p[M2S] for p in plans], lanes)
     # One ring row a tick was 2 x 26 MB a batch: ~2 % of a sweep run (measured).
-    out = Links(plans, n, dt, s2m, m2s, ring_size([s2m, m2s], n, dt), {})
-    _last[:] = [out]
+    out = Links(tuple(plans), n, dt, s2m, m2s, ring_size([s2m, m2s], n, dt), {}, {})
+    _last[:] = [out] if keep else []
     return out
 
 

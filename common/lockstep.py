@@ -78,7 +78,8 @@ class SimResult:
     dxd: np.ndarray  # (N, 2) [m/s]
     master: dict[str, np.ndarray]  # LOG_COLUMNS, and the side's own reference "xd", "dxd"
     slave: dict[str, np.ndarray]  # (the delayed master's state under position-force)
-    delays_m2s: np.ndarray  # (P, 2): send time [s], applied delay [s] of each packet not lost
+    delays_m2s: np.ndarray  # (P, 2): send time [s], applied delay [s] of each packet not lost;
+    # read-only: the runs of a batch's seeds under other controllers may share them (``common.lanelinks``)
     delays_s2m: np.ndarray
     channel: dict[str, dict[str, object]]
     receivers: dict[str, dict[str, object]]
@@ -122,9 +123,15 @@ def channel_plans(m2s: LinkParams, s2m: LinkParams, seed: int, n: int, dt: float
     share one draw of the channel (measured: ~2.3 ms a run, a tenth of it). Not kept for a
     ``trace`` delay model, whose file may change between calls, nor for runs over KEEP_TICKS
     ticks (a plan is ~80 bytes a tick both ways: at most ~130 MB kept)."""
-    if m2s.delay.model == "trace" or s2m.delay.model == "trace" or n > KEEP_TICKS:
+    if not keeps_plans(m2s, s2m, n):
         return _channel_plans(m2s, s2m, seed, n, dt)
     return _kept_plans(m2s, s2m, seed, n, dt)
+
+
+def keeps_plans(m2s: LinkParams, s2m: LinkParams, n: int) -> bool:
+    """Whether ``channel_plans`` keeps the plans of ``n``-tick runs over these links (so that
+    what is derived from them can be kept too)."""
+    return m2s.delay.model != "trace" and s2m.delay.model != "trace" and n <= KEEP_TICKS
 
 
 def _channel_plans(m2s: LinkParams, s2m: LinkParams, seed: int, n: int, dt: float) -> tuple[Plan, Plan]:
@@ -339,7 +346,7 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
     pad = LANES - nl
     s_m, s_s = np.stack([master.st.s] * LANES), np.stack([slave.st.s] * LANES)
     c_m, c_s = _stack([master.st.ctrl] * LANES), _stack([slave.st.ctrl] * LANES)
-    kept = links(plans, n, dt, LANES)
+    kept = links(plans, n, dt, LANES, keep=keeps_plans(cfg.channel.m2s, cfg.channel.s2m, n))
     s2m, m2s, r = kept.s2m, kept.m2s, kept.ring
     L = Lanes(log_m, log_s, np.empty((nl, 8, n)), np.empty((nl, r, HISTORY)), np.empty((nl, r, HISTORY)),
               np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s, c_m, c_s, s2m, m2s,

@@ -214,8 +214,7 @@ def exchange(cfg: Config, r: SimResult) -> dict[str, Any]:
             p_s = -dot("ij,ij->i", f_e, s["dx"])
         else:  # the paper's coupling with a physical environment: nothing reaches the slave by the channel
             p_s = np.zeros(n)
-        channel = np.empty(n)
-        _running_sum(p_m, p_s, w, channel)
+        channel = running_sum(p_m, p_s, w)
     return {
         "position_drift_m": float(np.hypot(drift[0].mean(), drift[1].mean())) if len(drift[0]) else None,
         "operator_energy_j": float(dot("ij,ij->i", m["f_meas"], m["dx"]) @ w),
@@ -231,12 +230,13 @@ def last_at_or_before(t: np.ndarray, x: np.ndarray) -> np.ndarray:
     [s] and ascending finite ``x`` (M,) [s], in one pass over both (numpy's binary searches
     took ~90 us for a run's last quarter)."""
     out = np.empty(len(x), dtype=np.int64)
-    _merge_search(t, np.ascontiguousarray(x, dtype=float), out)
+    _merge_search(np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(x, dtype=float), out)
     return out
 
 
 @kernel
 def _merge_search(t: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """``last_at_or_before`` of ``t`` (N,) [s] and ``x`` (M,) [s] into ``out`` (M,)."""
     p, n = 0, len(t)
     for i in range(len(x)):
         while p < n and t[p] <= x[i]:
@@ -244,10 +244,20 @@ def _merge_search(t: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
         out[i] = p - 1
 
 
+def running_sum(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``np.cumsum((a + b) * w)``, (N,), the same bits (numpy accumulates in order, tested),
+    without its two temporaries: the channel energy [J] of the ports' powers ``a``, ``b`` (N,)
+    [W] held over ``w`` (N,) [s]."""
+    if not len(a) == len(b) == len(w):
+        raise ValueError(f"running_sum: lengths {len(a)}, {len(b)}, {len(w)} differ")
+    out = np.empty(len(w))
+    _running_sum(*(np.ascontiguousarray(v, dtype=float) for v in (a, b, w)), out)
+    return out
+
+
 @kernel
 def _running_sum(a: np.ndarray, b: np.ndarray, w: np.ndarray, out: np.ndarray) -> None:
-    """out = np.cumsum((a + b) * w) of (N,) arrays, the same bits (numpy accumulates in order),
-    without its two temporaries."""
+    """``running_sum`` of ``a``, ``b``, ``w`` (N,) into ``out`` (N,)."""
     acc = 0.0
     for i in range(len(w)):
         v = (a[i] + b[i]) * w[i]

@@ -24,7 +24,8 @@ def _spots(n: int, qs: Sequence[float]) -> list[tuple[float, int, int]]:
 
 
 def _lerp(p: np.ndarray, spots: list[tuple[float, int, int]]) -> list[float]:
-    """numpy's ``_lerp`` between the order statistics ``p[lo]`` and ``p[hi]`` of each spot."""
+    """numpy's ``_lerp`` between the order statistics ``p[lo]`` and ``p[hi]`` of each spot, from
+    ``p`` (n,): sorted, or partitioned at every lo and hi."""
     out = []
     for v, lo, hi in spots:
         x, y, g = float(p[lo]), float(p[hi]), v - lo

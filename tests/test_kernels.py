@@ -118,13 +118,15 @@ def test_the_ring_of_sent_states_is_large_enough_and_its_size_matters(case: str,
     size = lanelinks.ring_size
     sizes = []
     monkeypatch.setattr(lanelinks, "ring_size", lambda d, n, dt: sizes.append(size(d, n, dt)) or 1 << n.bit_length())
-    lanelinks.forget()  # the same seed's plans: the batch's ring would be kept from the run above
-    _assert_same(simulate(cfg, "anfis-dob", seed=7), ref, f"{case}: a ring as long as the run")
-    assert sizes[0] < len(ref.t)  # the ring is shorter than the run
-    monkeypatch.setattr(lanelinks, "ring_size", lambda d, n, dt: size(d, n, dt) // 4)
-    lanelinks.forget()
-    small = simulate(cfg, "anfis-dob", seed=7)
-    lanelinks.forget()  # not left for the tests after this one
+    try:
+        lanelinks.forget()  # the same seed's plans: the batch's ring would be kept from the run above
+        _assert_same(simulate(cfg, "anfis-dob", seed=7), ref, f"{case}: a ring as long as the run")
+        assert sizes[0] < len(ref.t)  # the ring is shorter than the run
+        monkeypatch.setattr(lanelinks, "ring_size", lambda d, n, dt: size(d, n, dt) // 4)
+        lanelinks.forget()
+        small = simulate(cfg, "anfis-dob", seed=7)
+    finally:
+        lanelinks.forget()  # no odd ring left for the tests after this one
     assert not np.array_equal(small.slave["q"], ref.slave["q"])
 
 

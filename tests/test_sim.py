@@ -159,22 +159,20 @@ def test_ks_of_sorted_delays_equals_scipy_kstest() -> None:
 
 def test_the_metrics_search_and_running_sum_are_numpys() -> None:
     """``last_at_or_before`` is ``np.searchsorted(t, x, "right") - 1`` on ascending ticks (ties,
-    gaps, and x before the first and after the last tick included); ``_running_sum`` is
+    gaps, and x before the first and after the last tick included); ``running_sum`` is
     ``np.cumsum((a + b) * w)``, bit for bit (the channel energy's sign at 0 included)."""
-    from common.metrics import _running_sum, last_at_or_before
+    from common.metrics import last_at_or_before, running_sum
 
     rng = np.random.default_rng(8)
     t = np.cumsum(rng.integers(1, 4, 3000)) * 1e-3  # ticks with gaps
     for x in (np.sort(rng.uniform(-0.5, t[-1] + 0.5, 1000)), t[500:900] - 0.1 + 1e-9, t.copy(), t[:0]):
         assert np.array_equal(last_at_or_before(t, x), np.searchsorted(t, x, side="right") - 1)
     assert last_at_or_before(t[:0], np.array([1.0])).tolist() == [-1]
-    for a, b in (
-        (rng.normal(size=5000), rng.normal(size=5000)),
-        (-np.zeros(5), np.zeros(5)),
-        (np.zeros(1), -np.zeros(1)),
-    ):
+    z = np.zeros(5)
+    for a, b in ((rng.normal(size=5000), rng.normal(size=5000)), (-z, z), (z[:1], -z[:1]), (-z, -z), (z[:0], z[:0])):
         w = rng.uniform(0.5, 2.0, len(a))
-        out = np.empty(len(a))
-        _running_sum(a, b, w, out)
-        ref = np.cumsum((a + b) * w)
+        out, ref = running_sum(a, b, w), np.cumsum((a + b) * w)
         assert np.array_equal(out, ref) and np.array_equal(np.signbit(out), np.signbit(ref))
+    assert np.all(np.signbit(running_sum(-z, -z, np.ones(5))))  # -0 + -0 stays -0, as in numpy
+    with pytest.raises(ValueError, match="lengths"):
+        running_sum(z, z, np.ones(4))

@@ -186,9 +186,11 @@ def test_kept_delay_stats_are_the_computed_ones_and_not_shared() -> None:
 
 def test_a_batchs_links_are_kept_for_the_same_plans_only_and_equal_the_computed_ones() -> None:
     """The runs of a cell's controllers share their batch's deliveries, ring and per-run delays and
-    counts (``common.lanelinks.links``): kept for the very same plans only, and equal to what each
-    run's plan gives, for runs that end early too."""
+    counts (``common.lanelinks.links``): kept for the very same plan objects only (not for equal
+    ones, other seeds, lengths or lane counts, nor where the plans are not kept), and equal to
+    what each run's plan gives, for runs that end early too."""
     from common import lanelinks as ll
+    from common.lockstep import _channel_plans, keeps_plans
 
     cfg = load(None)
     lossy = replace(cfg.channel.m2s, loss=0.1, duplicate=0.05, corrupt=0.05)
@@ -196,8 +198,20 @@ def test_a_batchs_links_are_kept_for_the_same_plans_only_and_equal_the_computed_
     plans = [channel_plans(lossy, cfg.channel.s2m, seed, n, dt) for seed in (1, 2)]
     kept = ll.links(plans, n, dt, 8)
     assert ll.links([channel_plans(lossy, cfg.channel.s2m, s, n, dt) for s in (1, 2)], n, dt, 8) is kept
-    for other in (ll.links(plans[:1], n, dt, 8), ll.links(plans, n - 1, dt, 8), ll.links(plans, n, dt, 4)):
-        assert other is not kept
+    equal = [plans[0], _channel_plans(lossy, cfg.channel.s2m, 2, n, dt)]  # drawn again: equal, not the same
+    assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(equal[1][0], plans[1][0]))
+    others = [(plans[:1], n), (plans[::-1], n), ([plans[0], channel_plans(lossy, cfg.channel.s2m, 3, n, dt)], n),
+              (equal, n), (plans, n - 1)]  # fmt: skip
+    for other, m in others:
+        first = ll.links(plans, n, dt, 8)
+        assert ll.links(other, m, dt, 8) is not first
+    first = ll.links(plans, n, dt, 8)
+    assert ll.links(plans, n, dt, 4) is not first
+    unkept = ll.links(plans, n, dt, 8, keep=False)
+    assert ll.links(plans, n, dt, 8) is not unkept
+    trace = replace(lossy, delay=replace(lossy.delay, model="trace", trace_file="d.txt"))
+    assert keeps_plans(lossy, cfg.channel.s2m, n) and not keeps_plans(trace, cfg.channel.s2m, n)
+    assert not keeps_plans(lossy, cfg.channel.s2m, KEEP_TICKS + 1)
     for b, pair in enumerate(plans):
         for way, p in enumerate(pair):
             for steps in (n, 123):
