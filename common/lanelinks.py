@@ -61,13 +61,13 @@ class Links:
 
     def delays(self, b: int, way: int, steps: int) -> np.ndarray:
         """``delays`` of run ``b``'s plan ``way`` (M2S, S2M) over ``steps`` ticks, read-only."""
-        if steps != self.n or (b, way) not in self.kept_delays:
+        d = self.kept_delays.get((b, way)) if steps == self.n else None
+        if d is None:
             d = delays(self.plans[b][way], steps, self.dt)
             d.flags.writeable = False  # as the kept ones, which the results of a cell share
-            if steps != self.n:
-                return d
-            self.kept_delays[b, way] = d
-        return self.kept_delays[b, way]
+            if steps == self.n:
+                self.kept_delays[b, way] = d
+        return d
 
     def stats(self, b: int, way: int, steps: int, delivered: int) -> dict[str, object]:
         """``link_stats`` of run ``b``'s plan ``way`` over ``steps`` ticks, of which its

@@ -62,21 +62,14 @@ def rms_norm(v: np.ndarray) -> float:
 
 
 def impedance_error(
-    cfg: Config,
-    side: dict[str, np.ndarray],
-    xd: np.ndarray,
-    dxd: np.ndarray,
-    t: np.ndarray | None = None,
-    periods: np.ndarray | None = None,
+    cfg: Config, side: dict[str, np.ndarray], xd: np.ndarray, dxd: np.ndarray, periods: np.ndarray | None = None
 ) -> np.ndarray:
-    """x - x_ideal, (N, 2) [m], for one side's log; ``t`` (N,) [s] when ticks may have gaps, or
-    their ``tick_periods`` (N,) when the caller has them (both sides of a run share them)."""
+    """x - x_ideal, (N, 2) [m], for one side's log; ``periods`` (N,): ``tick_periods`` of its
+    ticks' times when they may have gaps (default: one period each)."""
     e = side["x"] - xd
     if len(e) == 0:
         return e
     de0 = side["dx"][0] - dxd[0]
-    if periods is None and t is not None:
-        periods = tick_periods(t, cfg.sim.dt)
     e_ideal = ideal_error_trajectory(cfg.impedance, cfg.sim.dt, tuple(e[0]), tuple(de0), side["f_ext"], periods)
     return e - e_ideal
 
@@ -156,10 +149,10 @@ def compute(cfg: Config, r: SimResult) -> dict[str, Any]:
     """The metrics dict of one run (JSON-ready: NaN becomes None)."""
     m, s = r.master, r.slave
     has_dob = r.controller in ("anfis-dob", "dob")
-    periods = tick_periods(r.t, cfg.sim.dt)
+    periods = tick_periods(r.t, cfg.sim.dt)  # one call for both sides: they share the ticks
     out: dict[str, Any] = {
-        "slave_impedance_rmse_m": rms_norm(impedance_error(cfg, s, s["xd"], s["dxd"], periods=periods)),
-        "master_impedance_rmse_m": rms_norm(impedance_error(cfg, m, m["xd"], m["dxd"], periods=periods)),
+        "slave_impedance_rmse_m": rms_norm(impedance_error(cfg, s, s["xd"], s["dxd"], periods)),
+        "master_impedance_rmse_m": rms_norm(impedance_error(cfg, m, m["xd"], m["dxd"], periods)),
         "master_slave_rmse_m": rms_norm(m["x"] - s["x"]),
         "slave_path_rmse_m": rms_norm(s["x"] - r.xd),
         "force_rmse_n": rms_norm(m["f_coupling"] - s["f_coupling"]),

@@ -30,7 +30,7 @@ from common.config import to_dict
 from common.hostile import REASONS
 from common.ledger import CAUSES, classify
 from common.lockstep import split_columns
-from common.metrics import impedance_error, rms_norm
+from common.metrics import impedance_error, rms_norm, tick_periods
 from common.soak import Slot, link_summary
 from teleop.sideproc import load_side_trace
 from teleop.stats import summary
@@ -116,7 +116,8 @@ def _impedance(cfg: Any, sides: Sides, t0: float, t1: float) -> float | None:
     for _, tr, m in sides.window("slave", t0, t1):
         side = split_columns(tr["rows"][m])
         refs = tr["refs"][m]
-        errs.append(impedance_error(cfg, side, refs[:, :2], refs[:, 2:], tr["k"][m] * cfg.sim.dt))
+        periods = tick_periods(tr["k"][m] * cfg.sim.dt, cfg.sim.dt)  # an instance's stretch may skip ticks
+        errs.append(impedance_error(cfg, side, refs[:, :2], refs[:, 2:], periods))
     return rms_norm(np.concatenate(errs)) if errs else None
 
 
