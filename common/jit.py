@@ -17,6 +17,15 @@ of ``common`` (``~/.cache/underwater-teleop/numba-<hash>``, or
 Compiled code follows IEEE 754 like CPython: numba does not fuse or reorder
 floating-point operations unless ``fastmath`` is asked for (it is not), and
 ``math.sin``/``exp`` call the same libm. ``python_mode()`` tells which.
+
+LLVM's SLP vectorizer is switched on (numba leaves it off since 0.57, after
+miscompiles reported in other code, mostly integer narrowing). It packs the
+same operation on neighbouring scalars, the two axes of a ``Vec2`` say, into one
+vector instruction: each lane is still the one IEEE operation, so the bits do
+not change, and it cannot reorder a sum without ``fastmath``. Measured on the
+offline loop: 5-7 % less time. The tests that compare the compiled kernels with
+the same source run as Python, and the lanes with runs alone, are what would
+catch a miscompile.
 """
 
 from __future__ import annotations
@@ -49,6 +58,7 @@ def cache_dir() -> Path:
 if os.environ.get("TELEOP_JIT", "1") != "0":
     # numba re-reads its config from the environment now and then: set both.
     os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
+    os.environ["NUMBA_SLP_VECTORIZE"] = "1"
 try:
     import numba
     from numba.core import config as numba_config
@@ -58,6 +68,7 @@ except ImportError:  # pragma: no cover - numba is a dependency; this keeps the 
 ENABLED = numba is not None and os.environ.get("TELEOP_JIT", "1") != "0"
 if ENABLED:
     numba_config.CACHE_DIR = str(cache_dir())
+    numba_config.SLP_VECTORIZE = 1
 
 
 def kernel(fn: F | None = None, *, divide_unchecked: bool = False, inline: bool = False) -> Any:

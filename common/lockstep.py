@@ -268,14 +268,20 @@ def _tick(km: SideK, ks: SideK, L: Lanes, b: int, k: int, t: float, max_age: flo
     ref[4, k], ref[5, k], ref[6, k], ref[7, k] = os_.xd[0], os_.xd[1], os_.dxd[0], os_.dxd[1]
 
 
-@kernel
+@kernel(divide_unchecked=True)
 def _run(km: SideK, ks: SideK, L: Lanes, n: int, dt: float, vmax: float, emax: float, max_age: float) -> None:
     """The lockstep loop of LANES independent runs of one config: the control ticks one run
     at a time, the plants' advance over all runs at once (``side_advance_lanes``).
 
     A real loop over the runs, each run's state a view of its rows, so that the two control
     ticks (``side_control``, with the sides' big parameter tuples) are inlined once each:
-    called, they took the tuples by value (measured: 150 ns a side-tick of 340-480)."""
+    called, they took the tuples by value (measured: 150 ns a side-tick of 340-480).
+
+    Without the zero checks of its divisions (measured: ~1.5 % of the loop). No divisor
+    inlined here can be zero: det M > 0 of an arm (``solve``); |det J| > 1e-4 or the damped
+    det >= 1e-8 (``_solve_damped``); |det J| >= 1e-9 (``_solve_transposed``); H, the wave
+    impedance b, the DOB's span (periods >= 1 times dt) and dt / substeps are validated
+    > 0; the ANFIS sum is > 1e-300. A NaN divisor does not raise in Python either."""
     left = 0
     for b in range(LANES):
         left += 1 if L.live[b] else 0

@@ -14,6 +14,7 @@ import pytest
 from common import jit
 from common.arm import ArmParams, trig
 from common.fuzzy import memberships
+from common.integrate import combine
 from common.plant import (
     DisturbanceParams,
     WaterParams,
@@ -87,6 +88,18 @@ def test_the_dry_plant_lanes_are_vectorized() -> None:
     fresh(pk, 0.0, ys, us, live, 1e-3, 8)
     llvm = fresh.inspect_llvm(fresh.signatures[0])
     assert "x double>" in llvm and "fdiv <" in llvm  # packed doubles, and packed divisions
+
+
+@pytest.mark.skipif(jit.python_mode(), reason="numba is off: nothing is vectorized")
+def test_the_slp_vectorizer_packs_the_same_operation_on_neighbouring_scalars() -> None:
+    """``common.jit`` switches on LLVM's SLP vectorizer (numba's default is off): straight-line
+    code doing the same on each component of a state (no loop for the loop vectorizer) comes
+    out packed (measured: 5-7 % off the offline loop)."""
+    import numba
+
+    fresh = numba.njit(_nrt=False)(combine.py_func)  # RK4's update of the 4 states; not from the cache
+    fresh(*[(0.1, 0.2, 0.3, 0.4)] * 5, 1e-3)
+    assert "x double>" in fresh.inspect_llvm(fresh.signatures[0])
 
 
 def _exp_sample() -> np.ndarray:
