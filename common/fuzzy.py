@@ -147,10 +147,21 @@ def memberships(cen: np.ndarray, h: np.ndarray, z: Vec4, n: int, inv2b2: float) 
     for i in range(m):  # the squared distances into h first: simple loops vectorize, one fused does not
         a, b, c, d = z0 - cen[0, i], z1 - cen[1, i], z2 - cen[2, i], z3 - cen[3, i]
         h[i] = a * a + b * b + c * c + d * d
-    dmin = math.inf
-    for i in range(n):
-        if h[i] < dmin:
-            dmin = h[i]
+    # The least of the first n as four running minima (independent chains, one vector), then
+    # the least of those: a distance is +0, > 0 or NaN (never -0, never a winner), so any
+    # grouping gives one running minimum's value (one chain of n was ~6 % of the samples here).
+    d0 = d1 = d2 = d3 = math.inf
+    n4 = n - n % VECTOR
+    for i in range(0, n4, VECTOR):
+        d0 = h[i] if h[i] < d0 else d0
+        d1 = h[i + 1] if h[i + 1] < d1 else d1
+        d2 = h[i + 2] if h[i + 2] < d2 else d2
+        d3 = h[i + 3] if h[i + 3] < d3 else d3
+    for i in range(n4, n):
+        d0 = h[i] if h[i] < d0 else d0
+    d0 = d1 if d1 < d0 else d0
+    d2 = d3 if d3 < d2 else d2
+    dmin = d2 if d2 < d0 else d0
     for i in range(m):
         h[i] = exp(-h[i] * inv2b2)
     return dmin

@@ -171,20 +171,25 @@ def _store(hist: np.ndarray, k: int, t: float, o: TickOut) -> None:
 
 
 @kernel(inline=True)
-def _offer(rx: np.ndarray, hist: np.ndarray, j: int, reason: int, at: float, max_age: float) -> None:
-    """``common.receiver.Receiver.offer`` for the packet of tick ``j`` arriving at ``at`` [s]."""
+def _offer(rx: np.ndarray, hist: np.ndarray, j: int, reason: int, at: float, max_age: float, dt: float) -> None:
+    """``common.receiver.Receiver.offer`` for the packet of tick ``j`` arriving at ``at`` [s].
+
+    Its send time is j * dt [s], the very product the loop's clock gave it (and ``_store``
+    wrote into its row), so the age test reads no memory: the ring's rows are ~170 bytes a
+    tick, and one sent a delay ago is out of L1 and L2 for the longer delays (measured: its
+    load was ~3.5 % of the loop). A row is read only for a packet newer than the last."""
     rx[RECEIVED] += 1
     if reason != 0:
         rx[REJECTED + reason - 1] += 1
         return
-    h = hist[j & (hist.shape[0] - 1)]
     has = rx[HAS_LATEST] != 0.0
-    if h[H_T] < at - max_age and has:
+    if j * dt < at - max_age and has:
         rx[REJECTED + STALE] += 1
         return
     if has and j <= rx[LATEST]:
         rx[REJECTED + (DUPLICATE if j == rx[LATEST] else STALE)] += 1
         return
+    h = hist[j & (hist.shape[0] - 1)]
     if h[H_FINITE] == 0.0:
         rx[REJECTED + NON_FINITE] += 1
         return
@@ -195,12 +200,14 @@ def _offer(rx: np.ndarray, hist: np.ndarray, j: int, reason: int, at: float, max
 
 
 @kernel(inline=True)
-def _deliver(rx: np.ndarray, hist: np.ndarray, d: Deliveries, b: int, i: int, k: int, t: float, max_age: float) -> int:
+def _deliver(
+    rx: np.ndarray, hist: np.ndarray, d: Deliveries, b: int, i: int, k: int, t: float, max_age: float, dt: float
+) -> int:
     """Offer every delivery to run ``b`` due by ``t`` of a packet sent before tick ``k``; the
     next one's index."""
     due, src = d.due[b], d.src[b]
     while i < d.count[b] and due[i] <= t and src[i] < k:
-        _offer(rx, hist, src[i], d.reason[b, i], due[i], max_age)
+        _offer(rx, hist, src[i], d.reason[b, i], due[i], max_age, dt)
         i += 1
     return i
 
@@ -252,11 +259,12 @@ def _lane(s: np.ndarray, c: CtrlState, b: int) -> SideState:
 
 
 @kernel(inline=True)
-def _tick(km: SideK, ks: SideK, L: Lanes, b: int, k: int, t: float, max_age: float) -> None:
-    """Run ``b``'s deliveries and control ticks at tick ``k`` (time ``t`` [s])."""
+def _tick(km: SideK, ks: SideK, L: Lanes, b: int, k: int, dt: float, max_age: float) -> None:
+    """Run ``b``'s deliveries and control ticks at tick ``k`` (time k * dt [s])."""
+    t = k * dt
     rx_m, rx_s, hm, hs = L.rx_m[b], L.rx_s[b], L.hist_m[b], L.hist_s[b]
-    L.cursor[b, 0] = _deliver(rx_m, hs, L.s2m, b, L.cursor[b, 0], k, t, max_age)
-    L.cursor[b, 1] = _deliver(rx_s, hm, L.m2s, b, L.cursor[b, 1], k, t, max_age)
+    L.cursor[b, 0] = _deliver(rx_m, hs, L.s2m, b, L.cursor[b, 0], k, t, max_age, dt)
+    L.cursor[b, 1] = _deliver(rx_s, hm, L.m2s, b, L.cursor[b, 1], k, t, max_age, dt)
     has, r, r_t, at = _remote(rx_m)
     om = side_control(km, _lane(L.s_m, L.c_m, b), t, has, r, r_t, at, L.log_m[b, :, k])
     has, r, r_t, at = _remote(rx_s)
@@ -289,7 +297,7 @@ def _run(km: SideK, ks: SideK, L: Lanes, n: int, dt: float, vmax: float, emax: f
         t = k * dt
         for b in range(LANES):
             if L.live[b]:
-                _tick(km, ks, L, b, k, t, max_age)
+                _tick(km, ks, L, b, k, dt, max_age)
         side_advance_lanes(km, L.s_m, t, L.live, L.ys, L.us)
         side_advance_lanes(ks, L.s_s, t, L.live, L.ys, L.us)
         for b in range(LANES):

@@ -147,3 +147,21 @@ def test_exp_compiled_vectorized_and_as_python_gives_the_same_bits(tmp_path: Pat
     want = np.array([exp(-(v * v)) for v in u[:n]])
     assert np.array_equal(h[:n].view(np.int64), want.view(np.int64))
     assert dmin == np.min(u[:n] * u[:n])
+
+
+@pytest.mark.parametrize("n", range(14))
+def test_memberships_return_the_least_distance_of_the_rules_in_use(n: int) -> None:
+    """The least |z - a_i|^2 over the first n rules (four running minima, then their least),
+    wherever it is, with a NaN distance (never the least) and the rules beyond n nearest of all."""
+    rng = np.random.default_rng(n)
+    for at in range(max(n, 1)):
+        cen = rng.uniform(1.0, 2.0, (4, 16))
+        cen[:, n:] = 0.0  # not in use: must not count
+        if n:
+            cen[:, at] = 0.5
+            cen[0, (at + 1) % n] = math.nan
+        got = memberships(cen, np.zeros(16), (0.0, 0.0, 0.0, 0.0), n, 1.0)
+        a, b, c, d = cen[:, :n]
+        dist = a * a + b * b + c * c + d * d
+        dist = dist[~np.isnan(dist)]
+        assert got == (dist.min() if len(dist) else math.inf)
