@@ -43,6 +43,15 @@ class ArmParams:
 
     def __post_init__(self) -> None:
         positive(self, "m1", "m2", "l1", "l2")
+        for name in ("m1", "m2", "l1", "l2"):
+            v = getattr(self, name)
+            if not 1e-6 <= v <= 1e6:
+                raise ValueError(f"{name}: must be in [1e-6, 1e6] (kg or m), got {v!r}")
+        # det M = m1 m2 l1^2 l2^2 at q2 = 0, computed as a difference of terms ~(m1 + m2) m2 l1^2 l2^2:
+        # an elbow mass below ~1e-16 of the tip's cancels to exactly 0 (M singular), a division by
+        # zero that the compiled loop would turn into inf and Python raise.
+        if not self.m1 >= 1e-6 * self.m2:
+            raise ValueError(f"m1: must be >= 1e-6 m2 (M is singular at q2 = 0 without it), got {self.m1!r}")
         if not self.g >= 0.0:
             raise ValueError(f"g: must be >= 0, got {self.g!r}")
 

@@ -59,6 +59,9 @@ if os.environ.get("TELEOP_JIT", "1") != "0":
     # numba re-reads its config from the environment now and then: set both.
     os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
     os.environ["NUMBA_SLP_VECTORIZE"] = "1"
+    # Never Intel's SVML where it is installed (read at numba's import): the vectorizers would
+    # turn math.sin/exp calls into its vector calls, whose bits are not libm's.
+    os.environ["NUMBA_DISABLE_INTEL_SVML"] = "1"
 try:
     import numba
     from numba.core import config as numba_config

@@ -286,10 +286,11 @@ def _run(km: SideK, ks: SideK, L: Lanes, n: int, dt: float, vmax: float, emax: f
     called, they took the tuples by value (measured: 150 ns a side-tick of 340-480).
 
     Without the zero checks of its divisions (measured: ~1.5 % of the loop). No divisor
-    inlined here can be zero: det M > 0 of an arm (``solve``); |det J| > 1e-4 or the damped
-    det >= 1e-8 (``_solve_damped``); |det J| >= 1e-9 (``_solve_transposed``); H, the wave
-    impedance b, the DOB's span (periods >= 1 times dt) and dt / substeps are validated
-    > 0; the ANFIS sum is > 1e-300. A NaN divisor does not raise in Python either."""
+    inlined here can be zero: det M > 0 of an arm (``solve``; ``ArmParams``' bounds keep it
+    > 0 in floating point too); |det J| > 1e-4 or the damped det >= 1e-8 (``_solve_damped``);
+    |det J| >= 1e-9 (``_solve_transposed``); H, the wave impedance b, the DOB's span
+    (periods >= 1 times dt) and dt / substeps are validated > 0; the ANFIS sum is > 1e-300.
+    A NaN divisor does not raise in Python either."""
     left = 0
     for b in range(LANES):
         left += 1 if L.live[b] else 0

@@ -126,3 +126,22 @@ def test_total_energy_conserved_when_swinging_under_gravity() -> None:
     e = [energy(y) for y in ys]
     scale = max(abs(v) for v in e) + 1.0
     assert max(abs(v - e[0]) for v in e) / scale < 1e-6
+
+
+BAD_ARMS = [
+    ({"m1": 1e-17}, "m1: must be in"),
+    ({"m1": 1e-6, "m2": 10.0}, "m1: must be >= 1e-6"),
+    ({"l1": 1e-80}, "l1: must be in"),
+    ({"l2": 1e7}, "l2: must be in"),
+    ({"m2": math.nan}, "m2: must be > 0"),
+]
+
+
+@pytest.mark.parametrize("kw,msg", BAD_ARMS)
+def test_arm_parameters_that_would_make_m_singular_are_refused(kw: dict, msg: str) -> None:
+    """det M = m1 m2 l1^2 l2^2 at q2 = 0 cancels to exactly 0 for an elbow mass far below the
+    tip's (the compiled loop divides by it unchecked): a clear error instead."""
+    with pytest.raises(ValueError, match=msg):
+        ArmParams(**kw)
+    m = arm.mass_matrix(ArmParams(m1=1e-6, m2=1.0).k, (0.0, 0.0))  # the smallest ratio allowed
+    assert m[0] * m[3] - m[1] * m[2] > 0.0

@@ -96,10 +96,19 @@ def test_the_slp_vectorizer_packs_the_same_operation_on_neighbouring_scalars() -
     code doing the same on each component of a state (no loop for the loop vectorizer) comes
     out packed (measured: 5-7 % off the offline loop)."""
     import numba
+    from numba.core import config
 
-    fresh = numba.njit(_nrt=False)(combine.py_func)  # RK4's update of the 4 states; not from the cache
-    fresh(*[(0.1, 0.2, 0.3, 0.4)] * 5, 1e-3)
-    assert "x double>" in fresh.inspect_llvm(fresh.signatures[0])
+    def packed() -> bool:
+        fresh = numba.njit(_nrt=False)(combine.py_func)  # RK4's update of the 4 states; not from the cache
+        fresh(*[(0.1, 0.2, 0.3, 0.4)] * 5, 1e-3)
+        return "x double>" in fresh.inspect_llvm(fresh.signatures[0])
+
+    assert packed()
+    try:  # and it is the SLP vectorizer that packs it (numba re-reads its config from the environment)
+        os.environ["NUMBA_SLP_VECTORIZE"], config.SLP_VECTORIZE = "0", 0
+        assert not packed()
+    finally:
+        os.environ["NUMBA_SLP_VECTORIZE"], config.SLP_VECTORIZE = "1", 1
 
 
 def _exp_sample() -> np.ndarray:
@@ -165,3 +174,7 @@ def test_memberships_return_the_least_distance_of_the_rules_in_use(n: int) -> No
         dist = a * a + b * b + c * c + d * d
         dist = dist[~np.isnan(dist)]
         assert got == (dist.min() if len(dist) else math.inf)
+    if n > 1:  # nothing finite and below inf: inf, as one running minimum gives
+        cen = np.full((4, 16), math.inf)
+        cen[1, : n // 2] = math.nan
+        assert memberships(cen, np.zeros(16), (0.0, 0.0, 0.0, 0.0), n, 1.0) == math.inf
