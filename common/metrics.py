@@ -39,6 +39,7 @@ Beyond the paper:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from functools import lru_cache
 from typing import Any
@@ -76,8 +77,21 @@ def impedance_error(
 
 def tick_periods(t: np.ndarray, dt: float) -> np.ndarray | None:
     """How many periods ``dt`` [s] each tick of ``t`` (N,) [s] held until the next (the last: 1),
-    (N,) int; None for fewer than two ticks (the default: one period each)."""
-    return np.append(np.maximum(1, np.round(np.diff(t) / dt)), 1).astype(int) if len(t) > 1 else None
+    (N,) int; None (the default: one period each) when that is every tick's, as in every
+    offline run, or for fewer than two ticks."""
+    if len(t) < 2 or _one_period_each(np.ascontiguousarray(t, dtype=float), dt):
+        return None
+    return np.append(np.maximum(1, np.round(np.diff(t) / dt)), 1).astype(int)
+
+
+@kernel
+def _one_period_each(t: np.ndarray, dt: float) -> bool:
+    """Whether every gap of ``t`` (N,) [s], in periods ``dt`` [s] (numpy's diff, then the
+    division), rounds to at most 1: below 1.5 (1.5 rounds to 2; NaN is not below)."""
+    for i in range(len(t) - 1):  # noqa: SIM110 (compiled: no generator in all())
+        if not (t[i + 1] - t[i]) / dt < 1.5:
+            return False
+    return True
 
 
 def delay_stats(delays: np.ndarray, law: DelayParams) -> dict[str, Any]:
@@ -261,6 +275,6 @@ def _running_sum(a: np.ndarray, b: np.ndarray, w: np.ndarray, out: np.ndarray) -
 def _clean(v: Any) -> Any:
     if isinstance(v, dict):
         return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, float) and not np.isfinite(v):
+    if isinstance(v, float) and not math.isfinite(v):  # math's: ~10x numpy's on a Python float
         return None
     return v

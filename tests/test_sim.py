@@ -176,3 +176,31 @@ def test_the_metrics_search_and_running_sum_are_numpys() -> None:
     assert np.all(np.signbit(running_sum(-z, -z, np.ones(5))))  # -0 + -0 stays -0, as in numpy
     with pytest.raises(ValueError, match="lengths"):
         running_sum(z, z, np.ones(4))
+
+
+def test_tick_periods_are_the_default_exactly_when_every_tick_held_one_period() -> None:
+    """``tick_periods`` is None (one period each) for an offline run's ticks and any run
+    without a gap, and numpy's rounded gaps otherwise: a gap of 1.5 periods rounds to 2, a NaN
+    never passes for one period; ``impedance_error`` gives the same bits either way."""
+    from common.metrics import impedance_error, tick_periods
+
+    def numpys(t: np.ndarray, dt: float) -> np.ndarray:
+        return np.append(np.maximum(1, np.round(np.diff(t) / dt)), 1).astype(int)
+
+    dt = 1e-3
+    for t in (np.arange(20_000) * dt, 3.7 + np.arange(5000) * dt, np.arange(2) * dt, np.arange(40) * 0.0014):
+        assert np.all(numpys(t, dt) == 1) and tick_periods(t, dt) is None
+    assert tick_periods(np.zeros(1), dt) is None and tick_periods(np.zeros(0), dt) is None
+    for t in (np.array([0.0, 1.5 * dt]), np.array([0.0, dt, 2 * dt, 5 * dt]), np.array([0.0, np.nan, 2 * dt]),
+              np.cumsum(np.random.default_rng(3).integers(1, 4, 500)) * dt):  # fmt: skip
+        with np.errstate(invalid="ignore"):  # NaN's cast to int
+            ref, out = numpys(t, dt), tick_periods(t, dt)
+        assert out is not None and np.array_equal(out, ref)
+    assert tick_periods(np.array([0.0, 1.5 * dt]), dt).tolist() == [2, 1]
+    cfg = Config()
+    r = simulate(cfg, "pid", 3)
+    assert tick_periods(r.t, cfg.sim.dt) is None
+    ones = np.ones(r.steps, dtype=int)
+    for side in (r.master, r.slave):
+        a = impedance_error(cfg, side, side["xd"], side["dxd"], None)
+        assert np.array_equal(a, impedance_error(cfg, side, side["xd"], side["dxd"], ones))
