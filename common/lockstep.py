@@ -35,9 +35,12 @@ from common.safety import TRIPPED_TICKS, TRIPS
 from common.scenario import DesiredPath
 from common.side import (
     DQ_LIMITED,
-    LOG_COLUMNS,
     LOG_WIDTH,
+    METRIC_COLUMNS,
+    METRIC_WIDTH,
     TAU_CLIPPED,
+    TRACE_COLUMNS,
+    TRACE_WIDTH,
     WATCHDOG,
     Role,
     SideK,
@@ -54,16 +57,31 @@ from common.side import (
 from common.sidehandle import Side
 
 
-def split_columns(rows: np.ndarray, ref: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Per-side log rows (N, sum of widths) into named arrays (N,) or (N, w); with
-    ``ref`` (N, 4), the side's own reference x_d (2) [m] and dx_d (2) [m/s] as well."""
-    out: dict[str, np.ndarray] = {}
-    i = 0
-    for name, w in LOG_COLUMNS:
-        out[name] = rows[:, i] if w == 1 else rows[:, i : i + w]
-        i += w
+def split_columns(
+    rows: np.ndarray, ref: np.ndarray | None = None, trace: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
+    """Per-side log rows into named arrays (N,) or (N, w): ``rows`` (N, LOG_WIDTH) all
+    LOG_COLUMNS, or (N, METRIC_WIDTH) the metrics' columns, with TRACE_COLUMNS in ``trace``
+    (N, TRACE_WIDTH) or not at all (a sweep's runs). With ``ref`` (N, 4), the side's own
+    reference x_d (2) [m] and dx_d (2) [m/s] as well."""
+    if rows.shape[1] == LOG_WIDTH:
+        rows, trace = rows[:, :METRIC_WIDTH], rows[:, METRIC_WIDTH:]
+    elif rows.shape[1] != METRIC_WIDTH:
+        raise ValueError(f"split_columns: {rows.shape[1]} columns, not {LOG_WIDTH} or {METRIC_WIDTH}")
+    out = _named(rows, METRIC_COLUMNS)
+    if trace is not None:
+        out.update(_named(trace, TRACE_COLUMNS))
     if ref is not None:
         out["xd"], out["dxd"] = ref[:, :2], ref[:, 2:4]
+    return out
+
+
+def _named(rows: np.ndarray, columns: tuple[tuple[str, int], ...]) -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {}
+    i = 0
+    for name, w in columns:
+        out[name] = rows[:, i] if w == 1 else rows[:, i : i + w]
+        i += w
     return out
 
 
@@ -76,8 +94,8 @@ class SimResult:
     t: np.ndarray  # (N,) [s]
     xd: np.ndarray  # (N, 2) [m]: the planned path x_d(t) (the master's reference)
     dxd: np.ndarray  # (N, 2) [m/s]
-    master: dict[str, np.ndarray]  # LOG_COLUMNS, and the side's own reference "xd", "dxd"
-    slave: dict[str, np.ndarray]  # (the delayed master's state under position-force)
+    master: dict[str, np.ndarray]  # LOG_COLUMNS (METRIC_COLUMNS alone with trace=False), "xd", "dxd":
+    slave: dict[str, np.ndarray]  # the side's own reference (the delayed master's under position-force)
     delays_m2s: np.ndarray  # (P, 2): send time [s], applied delay [s] of each packet not lost;
     # read-only: the runs of a batch's seeds under other controllers may share them (``common.lanelinks``)
     delays_s2m: np.ndarray
@@ -223,7 +241,8 @@ def _remote(rx: np.ndarray) -> tuple[bool, Remote, float, float]:
 
 class Lanes(NamedTuple):
     """The buffers of LANES runs of one config, each run's on the first axis: the sides' logs
-    (B, LOG_WIDTH, N), references (B, 8, N), sent states (B, R, HISTORY: a ring of
+    of METRIC_COLUMNS (B, METRIC_WIDTH, N) and of TRACE_COLUMNS (B, TRACE_WIDTH, N, or 1:
+    each tick's row written over the last one's), references (B, 8, N), sent states (B, R, HISTORY: a ring of
     ``ring_size`` rows, not one a tick, so that it stays in cache) and receivers
     (B, RX_STATE); the sides' state vectors (B, SIDE_STATE) and controller states (each
     ``CtrlState`` array with a run axis in front); the deliveries to the master (s2m) and to
@@ -233,6 +252,8 @@ class Lanes(NamedTuple):
 
     log_m: np.ndarray
     log_s: np.ndarray
+    trace_m: np.ndarray
+    trace_s: np.ndarray
     refs: np.ndarray
     hist_m: np.ndarray
     hist_s: np.ndarray
@@ -265,10 +286,11 @@ def _tick(km: SideK, ks: SideK, L: Lanes, b: int, k: int, dt: float, max_age: fl
     rx_m, rx_s, hm, hs = L.rx_m[b], L.rx_s[b], L.hist_m[b], L.hist_s[b]
     L.cursor[b, 0] = _deliver(rx_m, hs, L.s2m, b, L.cursor[b, 0], k, t, max_age, dt)
     L.cursor[b, 1] = _deliver(rx_s, hm, L.m2s, b, L.cursor[b, 1], k, t, max_age, dt)
+    kt = min(k, L.trace_m.shape[2] - 1)
     has, r, r_t, at = _remote(rx_m)
-    om = side_control(km, _lane(L.s_m, L.c_m, b), t, has, r, r_t, at, L.log_m[b, :, k])
+    om = side_control(km, _lane(L.s_m, L.c_m, b), t, has, r, r_t, at, L.log_m[b, :, k], L.trace_m[b, :, kt])
     has, r, r_t, at = _remote(rx_s)
-    os_ = side_control(ks, _lane(L.s_s, L.c_s, b), t, has, r, r_t, at, L.log_s[b, :, k])
+    os_ = side_control(ks, _lane(L.s_s, L.c_s, b), t, has, r, r_t, at, L.log_s[b, :, k], L.trace_s[b, :, kt])
     _store(hm, k, t, om)
     _store(hs, k, t, os_)
     ref = L.refs[b]
@@ -321,7 +343,7 @@ def _run(km: SideK, ks: SideK, L: Lanes, n: int, dt: float, vmax: float, emax: f
             L.end[b, 0], L.end[b, 1], L.end[b, 2] = n, 0, 0
 
 
-X_COL = sum(w for _, w in LOG_COLUMNS[: [name for name, _ in LOG_COLUMNS].index("x")])  # x's first log row
+X_COL = sum(w for _, w in METRIC_COLUMNS[: [name for name, _ in METRIC_COLUMNS].index("x")])  # x's first log row
 
 
 @kernel(inline=True)
@@ -335,15 +357,20 @@ def simulate(cfg: Config, controller: str, seed: int, run_id: str = "offline") -
     return simulate_lanes(cfg, controller, [seed], run_id)[0]
 
 
-def simulate_lanes(cfg: Config, controller: str, seeds: list[int], run_id: str = "offline") -> list[SimResult]:
-    """``simulate`` for each seed, up to LANES at a time in one loop: the same results, bit for bit."""
+def simulate_lanes(
+    cfg: Config, controller: str, seeds: list[int], run_id: str = "offline", trace: bool = True
+) -> list[SimResult]:
+    """``simulate`` for each seed, up to LANES at a time in one loop: the same results, bit for bit.
+
+    ``trace=False`` keeps only the METRIC_COLUMNS of the sides' logs (what a sweep reads): the
+    same numbers, with about half the bytes a tick to memory (~48 MB less a batch of 20 s runs)."""
     out: list[SimResult] = []
     for i in range(0, len(seeds), LANES):
-        out += _simulate_batch(cfg, controller, seeds[i : i + LANES], run_id)
+        out += _simulate_batch(cfg, controller, seeds[i : i + LANES], run_id, trace)
     return out
 
 
-def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str) -> list[SimResult]:
+def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str, trace: bool) -> list[SimResult]:
     tag = run_tag(run_id)
     master, slave = make_sides(cfg, controller, tag)  # one pair: a batch's runs differ only in their seeds
     dt = cfg.sim.dt
@@ -355,7 +382,9 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
     # for x - x_d of 20,000 ticks, 12x one layout's).
     # Not zeroed: the loop writes every column of tick k before anything reads it, and the
     # results keep only the ticks that ran.
-    log_m, log_s = np.empty((nl, LOG_WIDTH, n)), np.empty((nl, LOG_WIDTH, n))
+    log_m, log_s = np.empty((nl, METRIC_WIDTH, n)), np.empty((nl, METRIC_WIDTH, n))
+    nt = n if trace else 1
+    trace_m, trace_s = np.empty((nl, TRACE_WIDTH, nt)), np.empty((nl, TRACE_WIDTH, nt))
     # Each run starts from the pair's initial state, in its own rows. Always LANES runs, so that
     # the loop is compiled once: the missing ones are never live (they only fill the plants' vector).
     pad = LANES - nl
@@ -363,8 +392,9 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
     c_m, c_s = _stack([master.st.ctrl] * LANES), _stack([slave.st.ctrl] * LANES)
     kept = links(plans, n, dt, LANES, keep=keeps_plans(cfg.channel.m2s, cfg.channel.s2m, n))
     s2m, m2s, r = kept.s2m, kept.m2s, kept.ring
-    L = Lanes(log_m, log_s, np.empty((nl, 8, n)), np.empty((nl, r, HISTORY)), np.empty((nl, r, HISTORY)),
-              np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s, c_m, c_s, s2m, m2s,
+    L = Lanes(log_m, log_s, trace_m, trace_s, np.empty((nl, 8, n)), np.empty((nl, r, HISTORY)),
+              np.empty((nl, r, HISTORY)), np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s, c_m, c_s,
+              s2m, m2s,
               np.array([True] * nl + [False] * pad), np.zeros((LANES, 2), dtype=np.int64), np.zeros((LANES, 3)),
               np.empty((4, LANES)), np.empty((2, LANES)))  # fmt: skip
     vmax, emax = cfg.sim.max_joint_speed, cfg.sim.max_task_error
@@ -380,8 +410,10 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str)
             t=np.arange(steps) * dt,
             xd=refs[b, 0:2, :steps].T.copy(order="K"),
             dxd=refs[b, 2:4, :steps].T.copy(order="K"),
-            master=split_columns(log_m[b, :, :steps].T, refs[b, 0:4, :steps].T),
-            slave=split_columns(log_s[b, :, :steps].T, refs[b, 4:8, :steps].T),
+            master=split_columns(log_m[b, :, :steps].T, refs[b, 0:4, :steps].T,
+                                 trace_m[b, :, :steps].T if trace else None),
+            slave=split_columns(log_s[b, :, :steps].T, refs[b, 4:8, :steps].T,
+                                trace_s[b, :, :steps].T if trace else None),
             delays_m2s=kept.delays(b, M2S, steps),
             delays_s2m=kept.delays(b, S2M, steps),
             channel={"m2s": kept.stats(b, M2S, steps, int(rx_s[b, RECEIVED])),

@@ -67,14 +67,22 @@ from common.scenario import DesiredPath
 
 Role = Literal["master", "slave"]
 
-# Per-side log columns: (name, width). Units in the README's trace table.
-LOG_COLUMNS: tuple[tuple[str, int], ...] = (
-    ("q", 2), ("dq", 2), ("x", 2), ("dx", 2), ("ddx", 2), ("tau", 2),
-    ("f_ext", 2), ("f_meas", 2), ("f_coupling", 2), ("d_hat", 2), ("d_true", 2),
-    ("d_ext", 2), ("f_comp", 2), ("w_norm", 1), ("remote_age", 1), ("safe", 1), ("limited", 1), ("wave", 2),
-    ("energy", 2), ("pc", 1),
+# Per-side log columns: (name, width). Units in the README's trace table. The metrics'
+# columns first: all that ``common.metrics`` and the divergence test read (a sweep keeps
+# only these: ``simulate_lanes(trace=False)``), then the rest of the trace.
+METRIC_COLUMNS: tuple[tuple[str, int], ...] = (
+    ("x", 2), ("dx", 2), ("tau", 2), ("f_ext", 2), ("f_meas", 2), ("f_coupling", 2), ("d_hat", 2), ("d_true", 2),
+    ("w_norm", 1),
 )  # fmt: skip
+TRACE_COLUMNS: tuple[tuple[str, int], ...] = (
+    ("q", 2), ("dq", 2), ("ddx", 2), ("d_ext", 2), ("f_comp", 2), ("remote_age", 1), ("safe", 1), ("limited", 1),
+    ("wave", 2), ("energy", 2), ("pc", 1),
+)  # fmt: skip
+LOG_COLUMNS = METRIC_COLUMNS + TRACE_COLUMNS
+METRIC_WIDTH = sum(w for _, w in METRIC_COLUMNS)
 LOG_WIDTH = sum(w for _, w in LOG_COLUMNS)
+TRACE_WIDTH = LOG_WIDTH - METRIC_WIDTH
+assert (METRIC_WIDTH, TRACE_WIDTH) == (17, 18), "side_control writes the columns by position"
 ROW_WIDTH = LOG_WIDTH + 4  # what ``side_step`` writes a tick: LOG_COLUMNS, then x_d (2) [m], dx_d (2) [m/s]
 
 
@@ -159,13 +167,15 @@ def side_params(
 
 @kernel(inline=True)
 def side_control(
-    k: SideK, st: SideState, t: float, has_remote: bool, r: Remote, r_t: float, arrived: float, log: np.ndarray
-) -> TickOut:
+    k: SideK, st: SideState, t: float, has_remote: bool, r: Remote, r_t: float, arrived: float, log: np.ndarray,
+    trace: np.ndarray,
+) -> TickOut:  # fmt: skip
     """Run the controller at time ``t`` [s] against the newest remote state.
 
     ``r``: the other side's state sent at ``r_t`` [s] and arrived at ``arrived``
     [s]; ignored unless ``has_remote``. The watchdog trips when nothing newer
-    arrived for ``safety.watchdog_s``. Writes one row of LOG_COLUMNS into ``log``.
+    arrived for ``safety.watchdog_s``. Writes one row of METRIC_COLUMNS into ``log``
+    (METRIC_WIDTH,) and one of TRACE_COLUMNS into ``trace`` (TRACE_WIDTH,).
     """
     s = st.s
     s[T] = t
@@ -214,16 +224,19 @@ def side_control(
     )
     f_est = _solve_transposed(j, out.d_hat)
     d_ext = disturbance(pk, t)
-    row = (q, dq, x, dx, ddx, tau, f_known, f_meas, f_coupling, out.d_hat, d_true, d_ext, out.f_comp)
-    for i in range(13):
+    row = (x, dx, tau, f_known, f_meas, f_coupling, out.d_hat, d_true)
+    for i in range(8):
         log[2 * i], log[2 * i + 1] = row[i]
-    log[26] = out.w_norm
-    log[27] = t - r_t if has_remote else math.nan
-    log[28] = 1.0 if safe else 0.0
-    log[29] = float(n_dq + n_tau)
-    log[30], log[31] = c.wave
-    log[32], log[33] = c.energy
-    log[34] = c.pc
+    log[16] = out.w_norm
+    row = (q, dq, ddx, d_ext, out.f_comp)
+    for i in range(5):
+        trace[2 * i], trace[2 * i + 1] = row[i]
+    trace[10] = t - r_t if has_remote else math.nan
+    trace[11] = 1.0 if safe else 0.0
+    trace[12] = float(n_dq + n_tau)
+    trace[13], trace[14] = c.wave
+    trace[15], trace[16] = c.energy
+    trace[17] = c.pc
     return TickOut(event, q, dq, x, dx, ddx, f_meas, f_est, xd, dxd, c.wave, c.energy)
 
 
@@ -294,7 +307,8 @@ def side_step(
     packet's fields); ``side_advance``; then ``divergence_code`` of the advanced state.
     Returns (watchdog event, divergence code)."""
     r = remote_fields(f) if has_remote else no_remote()
-    o = side_control(k, st, t, has_remote, r, f[0] if has_remote else 0.0, arrived, row)
+    o = side_control(k, st, t, has_remote, r, f[0] if has_remote else 0.0, arrived, row[:METRIC_WIDTH],
+                     row[METRIC_WIDTH:LOG_WIDTH])  # fmt: skip
     row[LOG_WIDTH], row[LOG_WIDTH + 1], row[LOG_WIDTH + 2], row[LOG_WIDTH + 3] = o.xd[0], o.xd[1], o.dxd[0], o.dxd[1]
     write_fields(tx, t, o)
     side_advance(k, st)

@@ -30,6 +30,7 @@ from common.side import (
     COUPLING,
     DQ_LIMITED,
     LOG_WIDTH,
+    METRIC_WIDTH,
     TAU_CLIPPED,
     WATCHDOG,
     Role,
@@ -67,7 +68,7 @@ class Tick(NamedTuple):
 def control_entry(
     kl: list[SideK], sl: list[SideState], t: float, has: bool, r: Remote, r_t: float, at: float, log: np.ndarray
 ) -> TickOut:
-    return side_control(kl[0], sl[0], t, has, r, r_t, at, log)
+    return side_control(kl[0], sl[0], t, has, r, r_t, at, log[:METRIC_WIDTH], log[METRIC_WIDTH:])
 
 
 @entry

@@ -47,7 +47,7 @@ from common.config import Config
 from common.coupling import Remote
 from common.jit import entry
 from common.lockstep import LANES, make_sides, simulate, simulate_lanes
-from common.side import LOG_WIDTH, ROW_WIDTH, SideK, SideState, side_advance, side_control
+from common.side import LOG_WIDTH, METRIC_WIDTH, ROW_WIDTH, SideK, SideState, side_advance, side_control
 from common.stepwise import simulate_stepwise
 from teleop.hostinfo import host_facts
 from teleop.simcmd import ALL
@@ -66,9 +66,8 @@ def _side_ticks(kl: list[SideK], sl: list[SideState], k0: int, n: int, dt: float
     for i in range(k0, k0 + n):
         t = i * dt
         r = (0.01 * math.sin(t), 0.01)
-        side_control(
-            k, st, t, True, Remote((1.0, 1.0), r, r, r, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)), t - 0.1, t, log
-        )
+        remote = Remote((1.0, 1.0), r, r, r, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+        side_control(k, st, t, True, remote, t - 0.1, t, log[:METRIC_WIDTH], log[METRIC_WIDTH:])
         side_advance(k, st)
 
 
@@ -168,7 +167,7 @@ def lanes_factor(cfg: Config, controller: str, duration: float, repeats: int) ->
     walls = []
     for i in range(repeats):
         t0 = time.perf_counter()
-        simulate_lanes(c, controller, list(range(1 + i * LANES, 1 + (i + 1) * LANES)))
+        simulate_lanes(c, controller, list(range(1 + i * LANES, 1 + (i + 1) * LANES)), trace=False)
         walls.append(time.perf_counter() - t0)
     w = statistics.median(walls)
     steps = LANES * 2 * round(duration / cfg.sim.dt)

@@ -143,7 +143,7 @@ def run_batch(base: Config, axes: list[Axis], batch: list[Run]) -> list[dict[str
     assert all(r.cell == run.cell for r in batch), "a batch is one cell"
     try:
         cfg = _cell_config(base, axes, run)
-        results = simulate_lanes(cfg, run.controller, [r.seed for r in batch])
+        results = simulate_lanes(cfg, run.controller, [r.seed for r in batch], trace=False)  # the metrics' columns
         rows = [_row(r, flatten({k: v for k, v in compute(cfg, res).items() if k not in ("channel", "receivers")}))
                 for r, res in zip(batch, results)]  # fmt: skip
     except (ValueError, ArithmeticError) as err:

@@ -71,7 +71,7 @@ def prime(scratch: Side) -> None:
     sent = scratch.packet.seal(0)
     scratch.hold()
     scratch.step(2 * dt, (fields(sent), dt), row, 1.0, 1.0)
-    elbow_position(scratch.k.plant.arm, (row[0], row[1]))  # the Rerun arm strip
+    elbow_position(scratch.k.plant.arm, scratch.y[:2])  # the Rerun arm strip
     tick = scratch.control(3 * dt, None)  # the two-call path of tools and tests
     scratch.advance()
     encode(tick.msg)

@@ -19,7 +19,7 @@ from common.config import ConfigError, from_dict, from_toml
 from common.lockstep import SimResult, simulate
 from common.metrics import compute
 from common.side import LOG_COLUMNS
-from teleop.sideproc import load_side_trace
+from teleop.sideproc import COLUMN, load_side_trace
 
 ROOT = Path(__file__).resolve().parents[1]
 TELEOP = [sys.executable, "-m", "teleop"]
@@ -151,7 +151,7 @@ def test_the_architecture_runs_live_as_three_processes(tmp_path: Path, architect
     assert r.returncode == 0, r.stderr[-3000:]
     m, s = load_side_trace(out, "master"), load_side_trace(out, "slave")
     if architecture == "position-force":
-        sent = {tuple(row) for row in m["rows"][:, 4:6]}  # the master's x columns
+        sent = {tuple(row) for row in m["rows"][:, COLUMN["x"] : COLUMN["x"] + 2]}  # the master's x
         refs = s["refs"][:, :2]
         moving = ~np.all(refs == refs[0], axis=1)
         assert moving.sum() > 0.8 * len(refs)

@@ -16,6 +16,8 @@ from common.channel import LinkParams
 from common.config import from_dict
 from common.linkplan import _plan_per_packet, bucket_order, plan, stable_order
 from common.lockstep import SimResult, simulate, simulate_lanes
+from common.metrics import compute
+from common.side import METRIC_COLUMNS
 from common.stepwise import simulate_stepwise
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -227,6 +229,33 @@ def test_runs_in_lanes_are_bit_identical_to_runs_alone() -> None:
             _assert_same(simulate(cfg, controller, r.seed), r, f"{case} seed {r.seed} in lanes vs alone")
     steps = {r.steps for r in simulate_lanes(from_dict(CASES["divergent"]), "pid", [1, 2, 3])}
     assert len(steps) == 3  # the lanes really stopped at different ticks
+
+
+def test_a_run_without_its_trace_has_the_same_metric_columns_and_metrics() -> None:
+    """``simulate_lanes(trace=False)`` (a sweep's runs) keeps only METRIC_COLUMNS of each side's
+    log: those are the full run's, bit for bit, everything else in the result too, and
+    ``compute`` needs nothing else (every case: each architecture, the chirp's transparency,
+    water, a watchdog trip, divergent lanes)."""
+    full = _run_all()
+    names = {name for name, _ in METRIC_COLUMNS} | {"xd", "dxd"}
+    for (case, controller), a in full.items():
+        cfg = from_dict(CASES[case])
+        (b,) = simulate_lanes(cfg, controller, [7], trace=False)
+        for side in ("master", "slave"):
+            assert set(getattr(b, side)) == names and set(getattr(a, side)) > names, (case, controller, side)
+            for k in names:
+                assert np.array_equal(getattr(a, side)[k], getattr(b, side)[k], equal_nan=True), (case, side, k)
+        for name in a.__dataclass_fields__:
+            if name not in ("master", "slave"):
+                x, y = getattr(a, name), getattr(b, name)
+                assert np.array_equal(x, y, equal_nan=True) if isinstance(x, np.ndarray) else x == y, (case, name)
+        assert compute(cfg, a) == compute(cfg, b), (case, controller)
+    assert any("transparency" in compute(from_dict(CASES[c]), r) for (c, _), r in full.items())
+    cfg = from_dict(CASES["divergent"])
+    lanes = simulate_lanes(cfg, "pid", [1, 2, 3], trace=False)
+    assert len({r.steps for r in lanes}) == 3
+    for r in lanes:
+        assert compute(cfg, r) == compute(cfg, simulate(cfg, "pid", r.seed))
 
 
 @pytest.mark.parametrize("case,controller", [("paper", "anfis-dob"), ("paper", "rbf"), ("wave", "anfis-dob"),

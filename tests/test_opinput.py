@@ -18,7 +18,7 @@ from common.coupling import INPUT, coupling_state, set_operator_input
 from common.scenario import DesiredPath, HumanForceParams, PathParams, human_force
 from teleop import opinput
 from teleop.opinput import EV_ABS, EV_REL, EV_SYN, EVENT, EvdevInput, ScriptInput, open_input
-from teleop.sideproc import load_side_trace, operator_input
+from teleop.sideproc import COLUMN, load_side_trace, operator_input
 
 ROOT = Path(__file__).resolve().parents[1]
 PATH = DesiredPath(PathParams(), (1.0, 1.2)).k
@@ -154,7 +154,8 @@ def test_a_live_run_follows_a_stick_pushed_right(tmp_path: Path) -> None:
     assert any("operator input live (evdev" in e["text"] for e in master["events"])
     tr_m, tr_s = load_side_trace(out, "master"), load_side_trace(out, "slave")
     x0 = tr_m["refs"][0, :2]  # the held reference: where the path starts
-    xm, xs = tr_m["rows"][-500:, 4:6].mean(0), tr_s["rows"][-500:, 4:6].mean(0)
+    x = slice(COLUMN["x"], COLUMN["x"] + 2)
+    xm, xs = tr_m["rows"][-500:, x].mean(0), tr_s["rows"][-500:, x].mean(0)
     assert xm - x0 == pytest.approx([0.2, 0.0], abs=0.02)
     assert xs == pytest.approx(xm, abs=0.02)
 
