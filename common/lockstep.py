@@ -94,8 +94,10 @@ class SimResult:
     t: np.ndarray  # (N,) [s]
     xd: np.ndarray  # (N, 2) [m]: the planned path x_d(t) (the master's reference)
     dxd: np.ndarray  # (N, 2) [m/s]
-    master: dict[str, np.ndarray]  # LOG_COLUMNS (METRIC_COLUMNS alone with trace=False), "xd", "dxd":
-    slave: dict[str, np.ndarray]  # the side's own reference (the delayed master's under position-force)
+    # Each side's LOG_COLUMNS (METRIC_COLUMNS only, with ``simulate_lanes(trace=False)``), and its
+    # own reference "xd", "dxd" (the slave's: the delayed master's state under position-force).
+    master: dict[str, np.ndarray]
+    slave: dict[str, np.ndarray]
     delays_m2s: np.ndarray  # (P, 2): send time [s], applied delay [s] of each packet not lost;
     # read-only: the runs of a batch's seeds under other controllers may share them (``common.lanelinks``)
     delays_s2m: np.ndarray
@@ -363,7 +365,7 @@ def simulate_lanes(
     """``simulate`` for each seed, up to LANES at a time in one loop: the same results, bit for bit.
 
     ``trace=False`` keeps only the METRIC_COLUMNS of the sides' logs (what a sweep reads): the
-    same numbers, with about half the bytes a tick to memory (~48 MB less a batch of 20 s runs)."""
+    same numbers, with about half the bytes a tick to memory (~46 MB less a batch of 8 runs of 20 s)."""
     out: list[SimResult] = []
     for i in range(0, len(seeds), LANES):
         out += _simulate_batch(cfg, controller, seeds[i : i + LANES], run_id, trace)
@@ -394,9 +396,8 @@ def _simulate_batch(cfg: Config, controller: str, seeds: list[int], run_id: str,
     s2m, m2s, r = kept.s2m, kept.m2s, kept.ring
     L = Lanes(log_m, log_s, trace_m, trace_s, np.empty((nl, 8, n)), np.empty((nl, r, HISTORY)),
               np.empty((nl, r, HISTORY)), np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s, c_m, c_s,
-              s2m, m2s,
-              np.array([True] * nl + [False] * pad), np.zeros((LANES, 2), dtype=np.int64), np.zeros((LANES, 3)),
-              np.empty((4, LANES)), np.empty((2, LANES)))  # fmt: skip
+              s2m, m2s, np.array([True] * nl + [False] * pad), np.zeros((LANES, 2), dtype=np.int64),
+              np.zeros((LANES, 3)), np.empty((4, LANES)), np.empty((2, LANES)))  # fmt: skip
     vmax, emax = cfg.sim.max_joint_speed, cfg.sim.max_task_error
     _run(master.k, slave.k, L, n, dt, vmax, emax, MAX_AGE_S)
     refs, rx_m, rx_s, end = L.refs, L.rx_m, L.rx_s, L.end

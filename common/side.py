@@ -127,6 +127,13 @@ TRIG = COUPLING + COUPLING_STATE  # trig(q) of the last control tick (4), and th
 SIDE_STATE = TRIG + 6
 
 
+@kernel(inline=True)
+def log_views(row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The METRIC_COLUMNS (METRIC_WIDTH,) and TRACE_COLUMNS (TRACE_WIDTH,) views of a row
+    of LOG_COLUMNS, ``row`` (LOG_WIDTH,) or longer: ``side_control``'s ``log`` and ``trace``."""
+    return row[:METRIC_WIDTH], row[METRIC_WIDTH:LOG_WIDTH]
+
+
 class TickOut(NamedTuple):
     """What ``side_control`` returns besides the log row: the watchdog event and the
     state to send (see ``StateMsg``), and the desired position and velocity [m, m/s]."""
@@ -307,8 +314,8 @@ def side_step(
     packet's fields); ``side_advance``; then ``divergence_code`` of the advanced state.
     Returns (watchdog event, divergence code)."""
     r = remote_fields(f) if has_remote else no_remote()
-    o = side_control(k, st, t, has_remote, r, f[0] if has_remote else 0.0, arrived, row[:METRIC_WIDTH],
-                     row[METRIC_WIDTH:LOG_WIDTH])  # fmt: skip
+    log, trace = log_views(row)
+    o = side_control(k, st, t, has_remote, r, f[0] if has_remote else 0.0, arrived, log, trace)
     row[LOG_WIDTH], row[LOG_WIDTH + 1], row[LOG_WIDTH + 2], row[LOG_WIDTH + 3] = o.xd[0], o.xd[1], o.dxd[0], o.dxd[1]
     write_fields(tx, t, o)
     side_advance(k, st)

@@ -30,7 +30,6 @@ from common.side import (
     COUPLING,
     DQ_LIMITED,
     LOG_WIDTH,
-    METRIC_WIDTH,
     TAU_CLIPPED,
     WATCHDOG,
     Role,
@@ -41,6 +40,7 @@ from common.side import (
     Y,
     divergence_code,
     divergence_reason,
+    log_views,
     side_advance,
     side_control,
     side_hold,
@@ -68,7 +68,8 @@ class Tick(NamedTuple):
 def control_entry(
     kl: list[SideK], sl: list[SideState], t: float, has: bool, r: Remote, r_t: float, at: float, log: np.ndarray
 ) -> TickOut:
-    return side_control(kl[0], sl[0], t, has, r, r_t, at, log[:METRIC_WIDTH], log[METRIC_WIDTH:])
+    metric, trace = log_views(log)
+    return side_control(kl[0], sl[0], t, has, r, r_t, at, metric, trace)
 
 
 @entry

@@ -47,7 +47,7 @@ from common.config import Config
 from common.coupling import Remote
 from common.jit import entry
 from common.lockstep import LANES, make_sides, simulate, simulate_lanes
-from common.side import LOG_WIDTH, METRIC_WIDTH, ROW_WIDTH, SideK, SideState, side_advance, side_control
+from common.side import LOG_WIDTH, ROW_WIDTH, SideK, SideState, log_views, side_advance, side_control
 from common.stepwise import simulate_stepwise
 from teleop.hostinfo import host_facts
 from teleop.simcmd import ALL
@@ -67,7 +67,8 @@ def _side_ticks(kl: list[SideK], sl: list[SideState], k0: int, n: int, dt: float
         t = i * dt
         r = (0.01 * math.sin(t), 0.01)
         remote = Remote((1.0, 1.0), r, r, r, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
-        side_control(k, st, t, True, remote, t - 0.1, t, log[:METRIC_WIDTH], log[METRIC_WIDTH:])
+        metric, trace = log_views(log)
+        side_control(k, st, t, True, remote, t - 0.1, t, metric, trace)
         side_advance(k, st)
 
 
