@@ -19,7 +19,11 @@ watchdog trips. The offline real-time factor is one ``simulate`` run (the
 compiled loop), one ``simulate_stepwise`` run (the processes' Python parts
 stepped tick by tick) and one naive run (two ``NaiveSide`` with a fixed lag).
 Sweep throughput: simulated seconds per wall second of ``teleop sweep``'s
-runner over a process pool on every core, and the naive pair on the same pool.
+local runner itself (``teleop.sweep.run_local``: its pool on every core, the
+batches of LANES seeds, the groups whose controllers share the channel's
+draws), over 64 seeds of anfis-dob, pid and rbf by default (eight groups, so
+that 1, 2, 4 or 8 cores finish together), without writing the rows; and the
+naive pair on a pool of its own.
 Start-up: a master and a slave process started with the origin at their spawn
 time (``--t0``), as Zenoh peers with nothing to connect to; the first tick they
 run is their start-up time (twice: cold, then warm file cache; numba's cache is
@@ -176,24 +180,27 @@ def lanes_factor(cfg: Config, controller: str, duration: float, repeats: int) ->
             "per_side_step_us": w / steps * 1e6}  # fmt: skip
 
 
-def sweep_throughput(cfg: Config, runs: int = 60, duration: float = 20.0, naive: bool = False) -> dict[str, float]:
-    """Simulated seconds per wall second of the sweep runner (anfis-dob, pid, rbf, each cell's
-    seeds in batches of LANES as ``teleop sweep`` sends them; every core), or of the naive pair
-    (``naive``) on the same pool; workers are started before the clock."""
-    from common.grid import Run
-    from teleop.sweep import batches, run_batch
+def sweep_throughput(cfg: Config, runs: int = 192, duration: float = 20.0, naive: bool = False) -> dict[str, float]:
+    """Simulated seconds per wall second of ``teleop sweep``'s local runner (``run_local``: its
+    pool on every core started inside the clock, the batches of LANES seeds, the groups that
+    share the channel's draws) over anfis-dob, pid and rbf with ceil(``runs`` / 3) seeds each,
+    without writing the rows; or of the naive pair (``naive``) on a pool started before the clock."""
+    from common.grid import runs as grid_runs
+    from teleop.sweep import batches, groups, run_local
 
     c = replace(cfg, sim=replace(cfg.sim, duration=duration))
-    todo = [Run(ALL_SWEPT[i % 3], (), i + 1) for i in range(runs)]
-    work = batches(sorted(todo, key=lambda r: ALL_SWEPT.index(r.controller)), LANES)
     cores = os.cpu_count() or 1
-    with ProcessPoolExecutor(max_workers=cores) as pool:
-        list(pool.map(time.sleep, [0.01] * cores))
+    if naive:
+        with ProcessPoolExecutor(max_workers=cores) as pool:
+            list(pool.map(time.sleep, [0.01] * cores))
+            t0 = time.perf_counter()
+            list(pool.map(_naive_run, [c] * runs, [ALL_SWEPT[i % 3] for i in range(runs)], range(1, runs + 1)))
+            wall = time.perf_counter() - t0
+    else:
+        todo = grid_runs(list(ALL_SWEPT), [], list(range(1, -(-runs // 3) + 1)))
+        runs = len(todo)
         t0 = time.perf_counter()
-        if naive:
-            list(pool.map(_naive_run, [c] * runs, [r.controller for r in todo], [r.seed for r in todo]))
-        else:
-            list(pool.map(run_batch, [c] * len(work), [[]] * len(work), work))
+        run_local(c, [], groups(batches(todo, LANES)), cores, lambda g, rows: None)
         wall = time.perf_counter() - t0
     rate = runs * duration / wall
     return {"runs": runs, "duration_s": duration, "wall_s": wall, "sim_s_per_s": rate,
@@ -241,7 +248,7 @@ def _step_costs(cfg: Config, c: str, steps: int) -> dict[str, Any]:
             "naive": naive_costs(cfg, c, min(steps, 2000))}  # fmt: skip
 
 
-def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, sweep_runs: int = 60) -> int:
+def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, sweep_runs: int = 192) -> int:
     from teleop.warm import warm
 
     warm(cfg)

@@ -152,9 +152,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--sweep-runs",
         type=_positive_float,
-        default=60,
+        default=192,
         metavar="N",
-        help="runs of --duration seconds in the sweep throughput figure (default: 60)",
+        help="runs of --duration seconds in the sweep throughput figure, a third per controller (default: 192)",
     )
     b.add_argument("--config", type=Path, default=None, metavar="FILE", help="TOML config")
     b.add_argument("--json", action="store_true", help="print JSON instead of a table")

@@ -23,6 +23,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import replace
 from pathlib import Path
@@ -238,7 +239,14 @@ def execute(base: Config, axes: list[Axis], todo: list[Run], out: Path, args: ar
             for fut in as_completed(futures):
                 _save(out, futures[fut], fut.result(), progress)
         return
-    workers = args.workers or os.cpu_count() or 1
+    run_local(base, axes, work, args.workers or os.cpu_count() or 1, lambda g, rows: _save(out, g, rows, progress))
+
+
+def run_local(base: Config, axes: list[Axis], work: list[list[list[Run]]], workers: int,
+              done: Callable[[list[list[Run]], list[list[dict[str, Any]]]], None]) -> None:  # fmt: skip
+    """The local executor: ``run_group`` of each group of ``work`` (``groups``) on a pool of
+    ``workers`` processes, ``done(group, rows)`` here as each finishes (``teleop bench`` times
+    this very runner)."""
     with ProcessPoolExecutor(max_workers=workers, initializer=_pool_worker) as pool:
         pending = {}
         queue = list(reversed(work))
@@ -246,9 +254,9 @@ def execute(base: Config, axes: list[Axis], todo: list[Run], out: Path, args: ar
             while queue and len(pending) < 2 * workers:  # bounded: a 100k-run sweep is not 100k futures
                 g = queue.pop()
                 pending[pool.submit(run_group, base, axes, g)] = g
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                _save(out, pending.pop(fut), fut.result(), progress)
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                done(pending.pop(fut), fut.result())
 
 
 def _save(out: Path, group: list[list[Run]], rows: list[list[dict[str, Any]]], progress: Progress) -> None:
