@@ -224,8 +224,8 @@ def exchange(cfg: Config, r: SimResult) -> dict[str, Any]:
         channel = running_sum(p_m, p_s, w)
     return {
         "position_drift_m": float(np.hypot(drift[0].mean(), drift[1].mean())) if len(drift[0]) else None,
-        "operator_energy_j": float(dot("ij,ij->i", m["f_meas"], m["dx"]) @ w),
-        "environment_energy_j": float(-(dot("ij,ij->i", f_e, s["dx"]) @ w)),
+        "operator_energy_j": weighted_sum(dot("ij,ij->i", m["f_meas"], m["dx"]), w),
+        "environment_energy_j": -weighted_sum(dot("ij,ij->i", f_e, s["dx"]), w),
         "channel_energy_j": None if channel is None else float(channel[-1]),
         "channel_energy_min_j": None if channel is None else float(np.min(np.append(channel, 0.0))),
     }
@@ -249,6 +249,26 @@ def _merge_search(t: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
         while p < n and t[p] <= x[i]:
             p += 1
         out[i] = p - 1
+
+
+def weighted_sum(p: np.ndarray, w: np.ndarray) -> float:
+    """sum of p[i] * w[i] in index order, for ``p`` (N,) [W] held over ``w`` (N,) [s]: an
+    energy [J]. A compiled loop, not BLAS's dot (``p @ w``): OpenBLAS splits a dot of over
+    10,000 terms among its threads, so its last bits depend on how many a process has (the
+    workers of a Dask cluster, a script that imports numpy before ``teleop``) and on the
+    CPU's kernel; this sum has one order everywhere (tested)."""
+    if len(p) != len(w):
+        raise ValueError(f"weighted_sum: lengths {len(p)}, {len(w)} differ")
+    return _weighted_sum(np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(w, dtype=float))
+
+
+@kernel
+def _weighted_sum(p: np.ndarray, w: np.ndarray) -> float:
+    """``weighted_sum`` of ``p``, ``w`` (N,)."""
+    acc = 0.0
+    for i in range(len(p)):
+        acc += p[i] * w[i]
+    return acc
 
 
 def running_sum(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:

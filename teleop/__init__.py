@@ -1,9 +1,12 @@
 """Command-line shell of the testbed: ``teleop sim``, ``teleop config``, ``teleop bench``.
 
 Imported before numpy by every command and process: one BLAS thread per process.
-The core calls BLAS only while it builds a controller (Lyapunov, ZOH), and
-OpenBLAS's idle threads spin on a core after each call, which on a 2-core
-machine takes a core from a sweep worker or from a real-time loop.
+The core calls BLAS only while it builds a controller (Lyapunov, ZOH) and for
+the transparency estimate's projections (one output a row, the same bits with
+any thread count); the metrics' long sums are compiled loops
+(``common.metrics.weighted_sum``), since BLAS's dot splits those among its
+threads. OpenBLAS's idle threads spin on a core after each call, which on a
+2-core machine takes a core from a sweep worker or from a real-time loop.
 """
 
 import os

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from dataclasses import replace
@@ -176,6 +177,51 @@ def test_the_metrics_search_and_running_sum_are_numpys() -> None:
     assert np.all(np.signbit(running_sum(-z, -z, np.ones(5))))  # -0 + -0 stays -0, as in numpy
     with pytest.raises(ValueError, match="lengths"):
         running_sum(z, z, np.ones(4))
+
+
+def test_weighted_sum_adds_in_index_order() -> None:
+    """``weighted_sum`` is the plain in-order sum of p[i] * w[i], bit for bit (what makes it the
+    same in every process: BLAS's dot would split a long one among threads)."""
+    from common.metrics import weighted_sum
+
+    rng = np.random.default_rng(9)
+    for n in (0, 1, 7, 20_000):
+        p, w = rng.normal(size=n) * 10.0 ** rng.integers(-8, 8, n), rng.uniform(0.5, 2.0, n)
+        acc = 0.0
+        for a, b in zip(p.tolist(), w.tolist()):
+            acc += a * b
+        assert weighted_sum(p, w) == acc
+    with pytest.raises(ValueError, match="lengths"):
+        weighted_sum(np.ones(3), np.ones(2))
+
+
+_METRICS_OF_A_RUN = """
+import json, os, sys
+import numpy  # first, so that teleop's one-BLAS-thread default does not apply
+import teleop
+from dataclasses import replace
+from common.config import Config
+from common.lockstep import simulate
+from common.metrics import compute
+cfg = Config()
+cfg = replace(cfg, sim=replace(cfg.sim, duration=20.0))  # 20,000 ticks: BLAS threads a dot this long
+print(json.dumps(compute(cfg, simulate(cfg, sys.argv[1], 3)), sort_keys=True))
+"""
+
+
+def test_metrics_are_the_same_bits_whatever_blas_threads_the_process_has() -> None:
+    """A sweep's rows are bit-identical to ``teleop sim`` in any worker: a Dask worker or a
+    script that imports numpy before ``teleop`` keeps OpenBLAS's default of a thread per core,
+    which split the energies' dots (their last bits differed before ``weighted_sum``)."""
+    out = {}
+    for threads in ("1", "4"):
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": threads}
+        r = subprocess.run([sys.executable, "-c", _METRICS_OF_A_RUN, "pid"], cwd=ROOT, env=env,
+                           capture_output=True, text=True, timeout=300)  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        out[threads] = json.loads(r.stdout)
+    assert out["1"]["operator_energy_j"] is not None
+    assert out["1"] == out["4"]
 
 
 def test_tick_periods_are_the_default_exactly_when_every_tick_held_one_period() -> None:
