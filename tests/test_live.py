@@ -195,12 +195,12 @@ def test_sigterm_stops_the_run_cleanly_and_everything_is_written(tmp_path: Path)
         assert "connected" in line, line + proc.stderr.read()[-2000:] if proc.poll() is not None else line
         time.sleep(3.0)
         proc.send_signal(signal.SIGTERM)
-        proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0
     doc = json.loads((tmp_path / "run.json").read_text())
+    assert proc.returncode == 0, f"{doc['failure']}\n{err[-3000:]}"  # the supervisor's reason, and its stderr
     assert doc["ok"] is True
     for name in ("master", "slave"):
         assert doc["processes"][name]["exit_code"] == 0
