@@ -67,11 +67,11 @@ def _stats_us(ns: list[float] | np.ndarray) -> dict[str, float]:
 @entry
 def _side_ticks(kl: list[SideK], sl: list[SideState], k0: int, n: int, dt: float, log: np.ndarray) -> None:
     k, st = kl[0], sl[0]
+    metric, trace = log_views(log)  # once: every tick writes the same row
     for i in range(k0, k0 + n):
         t = i * dt
         r = (0.01 * math.sin(t), 0.01)
         remote = Remote((1.0, 1.0), r, r, r, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
-        metric, trace = log_views(log)
         side_control(k, st, t, True, remote, t - 0.1, t, metric, trace)
         side_advance(k, st)
 

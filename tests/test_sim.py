@@ -196,7 +196,7 @@ def test_weighted_sum_adds_in_index_order() -> None:
 
 
 _METRICS_OF_A_RUN = """
-import json, os, sys
+import json, sys
 import numpy  # first, so that teleop's one-BLAS-thread default does not apply
 import teleop
 from dataclasses import replace
