@@ -16,11 +16,11 @@ import math
 
 import numpy as np
 
-from common.arm import forward_kinematics
 from common.config import Config
-from common.controller import controller_params
-from common.fuzzy import lyapunov_gain
-from common.scenario import DesiredPath
+from common.control.controller import controller_params
+from common.control.fuzzy import lyapunov_gain
+from common.coupling.scenario import DesiredPath
+from common.model.arm import forward_kinematics
 
 
 def _mcg(p, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,2 +1,1 @@
-"""The channel process (the delaying network): ``python -m channel``;
-its impairment model is ``common.linkmodel.LinkModel``."""
+"""The channel process (the delaying network): ``python -m channel`` (``channel.process``)."""

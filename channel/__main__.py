@@ -2,7 +2,7 @@
 
 import sys
 
-import teleop  # noqa: F401  (before numpy: one BLAS thread, see teleop/__init__)
+import common.runtime.blas  # noqa: F401  (before numpy: one BLAS thread)
 from channel.process import main
 
 sys.exit(main())

@@ -11,7 +11,7 @@ run's time origin (``teleop/<run>/origin``).
 
 Every packet's fate goes to ``OUT/channel.<dir>.trace`` (seq, arrival, applied
 delay, drop cause, corrupted) and every release to
-``OUT/channel.release_<dir>.trace``, in batches (``teleop.tracefile``); the
+``OUT/channel.release_<dir>.trace``, in batches (``common.runtime.tracefile``); the
 counters go to ``OUT/channel.status.json`` once a second, so a SIGKILL loses
 at most the last batch.
 """
@@ -33,20 +33,20 @@ import numpy as np
 import zenoh
 
 from channel.scheduler import ReleaseLoop
-from common.channel import LinkParams, special
-from common.config import ConfigError, load, to_dict, update_link
-from common.ledger import CAUSES
-from common.linkmodel import LinkModel
-from common.lockstep import channel_rngs, delay_trace
-from common.metrics import delay_stats
-from teleop import origin, topics
-from teleop.clock import RunClock, drop_realtime, freeze_heap, set_realtime
-from teleop.live_log import LiveLog
-from teleop.procmain import save_stats, serve
-from teleop.sideproc import EVENTS_IN_STATUS, add_common_args, publish_status
-from teleop.stats import summary
-from teleop.tracefile import Checkpoint, IOThread, TraceWriter, read_trace, trace_path
-from teleop.zsession import open_session, publisher, zenoh_config
+from common.build import channel_rngs
+from common.config import ConfigError, to_dict, update_link
+from common.net.delays import special
+from common.net.link import LinkModel, LinkParams
+from common.runtime import origin, topics
+from common.runtime.clock import RunClock, drop_realtime, freeze_heap, set_realtime
+from common.runtime.configfile import checked_trace, delay_traces, load
+from common.runtime.live_log import LiveLog
+from common.runtime.process import EVENTS_IN_STATUS, add_common_args, publish_status, save_stats, serve
+from common.runtime.stats import summary
+from common.runtime.tracefile import Checkpoint, IOThread, TraceWriter, read_trace, trace_path
+from common.runtime.zsession import open_session, publisher, zenoh_config
+from common.sim.metrics import delay_stats
+from teleop.soak.ledger import CAUSES
 
 _SEQ = struct.Struct("<Q")
 DIRECTIONS = ("m2s", "s2m")
@@ -93,11 +93,12 @@ class Direction:
     """One direction's impairment state and counters (owned by the loop thread)."""
 
     def __init__(
-        self, name: str, params: LinkParams, rng: np.random.Generator, out: Path, io: IOThread, log: LiveLog | None
+        self, name: str, params: LinkParams, trace: np.ndarray | None, rng: np.random.Generator, out: Path,
+        io: IOThread, log: LiveLog | None,
     ) -> None:  # fmt: skip
         self.name = name
         self.params = params
-        self.model = LinkModel(params, delay_trace(params))
+        self.model = LinkModel(params, trace)
         self.rng = rng
         self.changes = 0
         self.received = 0
@@ -120,12 +121,13 @@ class Direction:
         """A batch of releases (n, 2): each packet's release error [us] at its due time."""
         self.log.rows("release", block[:, 0], block[:, 1:2] * 1e6)
 
-    def set_params(self, params: LinkParams) -> None:
+    def set_params(self, params: LinkParams, trace: np.ndarray | None) -> None:
         """Swap the parameters between two packets (one attribute store; the loop
-        thread reads them once per packet). The model keeps its state (the
-        last delay, the Gilbert-Elliott state, the queue), as netem's change does."""
-        if params.delay.model == "trace":
-            self.model.trace = delay_trace(params)
+        thread reads them once per packet); ``trace``: the recorded delays of a ``trace``
+        law. The model keeps its state (the last delay, the Gilbert-Elliott state, the
+        queue), as netem's change does."""
+        if trace is not None:
+            self.model.trace = trace
         self.model.params = params
         self.params = params
         self.changes += 1
@@ -134,18 +136,19 @@ class Direction:
 class ChannelProcess:
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
-        self.cfg = load(args.config)
+        self.cfg = load(args.config, args.sets)
         special()  # loaded now: a link changed mid-run to a law that needs it must not stall the release loop
         self.run_id = topics.check_run_id(args.run_id)
         rng_m2s, rng_s2m = channel_rngs(args.seed)
+        traces = delay_traces(self.cfg)
         self.io = IOThread()
         self.checkpoint = Checkpoint(args.out / "channel.status.json")
         self.log = LiveLog("channel", self.run_id, None if args.no_rerun else args.out / "channel.rrd",
                            None if args.no_rerun else args.rerun_url)  # fmt: skip
         log = self.log if self.log.enabled else None
         self.dirs = {
-            "m2s": Direction("m2s", self.cfg.channel.m2s, rng_m2s, args.out, self.io, log),
-            "s2m": Direction("s2m", self.cfg.channel.s2m, rng_s2m, args.out, self.io, log),
+            d: Direction(d, getattr(self.cfg.channel, d), traces.get(d), rng, args.out, self.io, log)
+            for d, rng in (("m2s", rng_m2s), ("s2m", rng_s2m))
         }
         self.stop = threading.Event()
         self.t0: float | None = args.t0
@@ -178,9 +181,10 @@ class ChannelProcess:
             if not isinstance(changes, dict) or not set(changes) <= set(DIRECTIONS):
                 raise ConfigError(f"expected a JSON object with keys among {list(DIRECTIONS)}")
             new = {d: update_link(self.dirs[d].params, changes[d], f"channel.{d}") for d in changes}
+            traces = {d: checked_trace(p, f"channel.{d}") for d, p in new.items() if p.delay.model == "trace"}
             for d, params in new.items():
                 diff = _changed(to_dict(self.dirs[d].params), to_dict(params))
-                self.dirs[d].set_params(params)
+                self.dirs[d].set_params(params, traces.get(d))
                 self.note(f"link {d}: " + (", ".join(f"{k} = {v!r}" for k, v in diff.items()) or "unchanged"))
             reply: dict[str, Any] = {d: to_dict(self.dirs[d].params) for d in DIRECTIONS}
         except (ValueError, ConfigError) as err:  # JSON errors are ValueErrors too
@@ -390,7 +394,7 @@ def _changed(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> dict
 def load_channel_trace(out: Path) -> dict[str, np.ndarray]:
     """The channel's fates of delivered (original, not duplicate) packets as arrays, per
     direction: ``<dir>_seq``, ``<dir>_arrival`` [s], ``<dir>_delay`` [s]. Every packet's
-    cause (an index into ``common.ledger.CAUSES``) is in the raw trace, ``read_trace``."""
+    cause (an index into ``teleop.soak.ledger.CAUSES``) is in the raw trace, ``read_trace``."""
     arrays: dict[str, np.ndarray] = {}
     for d in DIRECTIONS:
         f = read_trace(trace_path(out, "channel", d))

@@ -1,10 +1,11 @@
-"""One TOML file into frozen dataclasses, validated, with errors that name the key.
+"""A run's configuration: TOML-shaped data into frozen dataclasses, validated, with errors that name the key.
 
-``load(path)`` / ``from_toml(text)`` / ``from_dict(d)`` build a ``Config``;
-``to_toml(cfg)`` writes the full config back as TOML that loads unchanged.
-Every section is a dataclass owned by the module that uses it; this module
-only composes them and converts types. Unknown keys, wrong types, wrong
-lengths and out-of-range values raise ``ConfigError("section.key: why")``.
+``from_toml(text)`` / ``from_dict(d)`` build a ``Config``; ``apply(cfg, {"a.b": v})``
+sets dotted keys (``--set KEY=VALUE``, ``parse_assignment``); ``to_toml(cfg)`` writes the
+full config back as TOML that loads unchanged. Every section is a dataclass owned by the
+module that uses it; this module only composes them and converts types. Unknown keys,
+wrong types, wrong lengths and out-of-range values raise ``ConfigError("section.key: why")``.
+Pure: reading a config file, and the files it names, is ``common.runtime.configfile``'s.
 """
 
 from __future__ import annotations
@@ -15,19 +16,18 @@ import math
 import tomllib
 import typing
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Literal
 
-from common.channel import LinkParams, load_delay_trace
 from common.checks import positive
-from common.controller import ControllerParams, PidParams
-from common.coupling import CouplingParams
-from common.dob import DobParams
-from common.fuzzy import AdaptiveParams
-from common.impedance import ImpedanceParams
-from common.plant import DisturbanceParams
-from common.scenario import PathParams
-from common.side import SideParams
+from common.control.controller import ControllerParams, PidParams
+from common.control.dob import DobParams
+from common.control.fuzzy import AdaptiveParams
+from common.control.impedance import ImpedanceParams
+from common.coupling.scenario import PathParams
+from common.coupling.select import CouplingParams
+from common.model.plant import DisturbanceParams
+from common.net.link import LinkParams
+from common.side.step import SideParams
 
 
 class ConfigError(ValueError):
@@ -68,7 +68,8 @@ def _slave_default() -> SideParams:
 
 @dataclass(frozen=True)
 class Config:
-    """The whole run. Defaults are the paper's where it prints them, SPEC's elsewhere."""
+    """The whole run. Defaults are the paper's where it prints them (``docs/model.md`` says
+    where it does not, and what is used instead)."""
 
     sim: SimParams = field(default_factory=SimParams)
     path: PathParams = field(default_factory=PathParams)
@@ -94,7 +95,7 @@ def _convert(tp: Any, value: Any, key: str, default: Any) -> Any:
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
-        return _build(tp, value, key, default)
+        return build(tp, value, key, default)
     if origin is Literal:
         options = typing.get_args(tp)
         if value not in options:
@@ -138,7 +139,9 @@ def _fields(cls: type) -> tuple[dict[str, Any], list[str]]:
     return typing.get_type_hints(cls), [f.name for f in dataclasses.fields(cls)]
 
 
-def _build(cls: type, data: dict[str, Any], prefix: str, default: Any) -> Any:
+def build(cls: type, data: dict[str, Any], prefix: str, default: Any = None) -> Any:
+    """The config dataclass ``cls`` from the TOML-shaped table ``data`` on top of ``default``
+    (or ``cls()``), validated; errors name the key under ``prefix``."""
     hints, names = _fields(cls)
     for k in data:
         if k not in names:
@@ -163,15 +166,7 @@ def _build(cls: type, data: dict[str, Any], prefix: str, default: Any) -> Any:
 
 def from_dict(data: dict[str, Any]) -> Config:
     """Build and validate a Config from nested dicts (missing keys take defaults)."""
-    cfg = _build(Config, data, "", None)
-    for name in ("m2s", "s2m"):
-        d = getattr(cfg.channel, name).delay
-        if d.model == "trace":
-            try:
-                load_delay_trace(d.trace_file)
-            except ValueError as err:
-                raise ConfigError(f"channel.{name}.delay.trace_file: {err}") from None
-    return cfg
+    return build(Config, data, "")
 
 
 def update_link(current: LinkParams, changes: dict[str, Any], prefix: str) -> LinkParams:
@@ -180,13 +175,7 @@ def update_link(current: LinkParams, changes: dict[str, Any], prefix: str) -> Li
     Used to change a channel direction while it runs; errors name the key
     under ``prefix`` (e.g. ``channel.m2s``) like a config file's would.
     """
-    new = _build(LinkParams, changes, prefix, current)
-    if new.delay.model == "trace":
-        try:
-            load_delay_trace(new.delay.trace_file)
-        except ValueError as err:
-            raise ConfigError(f"{prefix}.delay.trace_file: {err}") from None
-    return new
+    return build(LinkParams, changes, prefix, current)
 
 
 def from_toml(text: str, source: str = "<config>") -> Config:
@@ -197,16 +186,77 @@ def from_toml(text: str, source: str = "<config>") -> Config:
     return from_dict(data)
 
 
-def load(path: str | Path | None) -> Config:
-    """Load a TOML file, or the defaults for None."""
-    if path is None:
-        return Config()
-    p = Path(path)
+# ---------------------------------------------------------------- dotted keys
+
+
+def set_key(data: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set ``a.b.c`` in nested dicts (TOML-shaped); raises ConfigError for an unknown key."""
+    parts = dotted.split(".")
+    node = data
+    for i, p in enumerate(parts[:-1]):
+        if not isinstance(node.get(p), dict):
+            raise ConfigError(f"{'.'.join(parts[: i + 1])}: not a table of the config (setting {dotted})")
+        node = node[p]
+    if parts[-1] not in node:
+        known = ", ".join(k for k in node if not isinstance(node[k], dict))
+        raise ConfigError(f"{dotted}: unknown config key (known here: {known})")
+    node[parts[-1]] = value
+
+
+def apply(cfg: Config, assignment: dict[str, Any]) -> Config:
+    """``cfg`` with dotted keys set, validated like a config file (ConfigError names the key)."""
+    if not assignment:
+        return cfg
+    data = to_dict(cfg)
+    for key, v in assignment.items():
+        set_key(data, key, v)
+    return from_dict(data)
+
+
+def parse_value(text: str, what: str) -> Any:
+    """One value as a command line gives it: an integer, a number, ``true``/``false``, a TOML
+    array in brackets (``[200, 200]``, for a key of two values) or a bare word (a string)."""
+    item = text.strip()
+    if not item:
+        raise ValueError(f"{what}: empty value")
+    if item.startswith("["):
+        try:
+            v = tomllib.loads(f"v = {item}")["v"]
+        except tomllib.TOMLDecodeError as err:
+            raise ValueError(f"{what}: not a TOML array: {item!r} ({err})") from None
+        return tuple(v)  # hashable: a sweep's cells are keyed on their values
+    if item in ("true", "false"):
+        return item == "true"
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as err:
-        raise ConfigError(f"{p}: cannot read config: {err.strerror}") from None
-    return from_toml(text, str(p))
+        return int(item) if item.lstrip("-").isdigit() else float(item)
+    except ValueError:
+        return item
+
+
+def split_values(spec: str) -> list[str]:
+    """The comma-separated items of ``spec``, a comma inside brackets not splitting."""
+    items, depth, start = [], 0, 0
+    for i, ch in enumerate(spec):
+        depth += {"[": 1, "]": -1}.get(ch, 0)
+        if ch == "," and depth == 0:
+            items.append(spec[start:i])
+            start = i + 1
+    items.append(spec[start:])
+    return items
+
+
+def parse_assignment(item: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` (``--set``) into the dotted key and its one value (``parse_value``); a list
+    of values or an ``a:b:n`` range is a sweep's (``teleop sweep --set``), refused here."""
+    key, sep, text = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ValueError(f"--set {item!r}: expected KEY=VALUE")
+    what = f"--set {key}"
+    if len(split_values(text)) > 1 or text.count(":") == 2:
+        raise ValueError(f"{what}: one value expected, got {text!r} (a list or a:b:n range of values is a "
+                         f"sweep: teleop sweep --set {key}={text})")  # fmt: skip
+    return key, parse_value(text, what)
 
 
 # ---------------------------------------------------------------- dumping

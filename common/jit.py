@@ -11,7 +11,7 @@ equation that could drift.
 numba's on-disk cache keys a function on its own file only: a kernel that
 inlines one from another file would keep stale machine code after that file
 changed. So the cache directory is named after a hash of every source file
-of ``common`` (``~/.cache/underwater-teleop/numba-<hash>``, or
+of ``common`` (but the process runtime's, which holds no kernel) (``~/.cache/underwater-teleop/numba-<hash>``, or
 ``$TELEOP_NUMBA_CACHE``): any edit to the core starts a fresh cache.
 
 Compiled code follows IEEE 754 like CPython: numba does not fuse or reorder
@@ -39,11 +39,19 @@ from typing import Any, TypeVar
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+NO_KERNELS = ("runtime",)  # subpackages of ``common`` that define no kernel: not part of the key
+
+
 def source_hash(root: Path | None = None) -> str:
-    """A short hash of every ``*.py`` file of ``root`` (default: ``common``), names and contents."""
+    """A short hash of every ``*.py`` file under ``root`` (default: ``common``) but those of
+    NO_KERNELS, paths and contents."""
+    root = root or Path(__file__).parent
     h = hashlib.sha256()
-    for p in sorted((root or Path(__file__).parent).glob("*.py")):
-        h.update(p.name.encode())
+    for p in sorted(root.rglob("*.py")):
+        rel = p.relative_to(root)
+        if rel.parts[0] in NO_KERNELS:
+            continue
+        h.update(rel.as_posix().encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:16]
 

@@ -1,3 +1,1 @@
-"""The master process (operator side): ``python -m master``.
-
-Its shell is ``teleop.sideproc``; its step function is ``common.side.Side(role="master")``."""
+"""The master process (the operator's side): ``python -m master`` (``master.process``)."""

@@ -1,3 +1,1 @@
-"""The slave process (the underwater arm): ``python -m slave``.
-
-Its shell is ``teleop.sideproc``; its step function is ``common.side.Side(role="slave")``."""
+"""The slave process (the underwater arm): ``python -m slave`` (``slave.process``)."""

@@ -2,6 +2,7 @@
 
 import sys
 
-from teleop.sideproc import main
+import common.runtime.blas  # noqa: F401  (before numpy: one BLAS thread)
+from slave.process import main
 
-sys.exit(main("slave"))
+sys.exit(main())

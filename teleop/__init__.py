@@ -1,15 +1,10 @@
-"""Command-line shell of the testbed: ``teleop sim``, ``teleop config``, ``teleop bench``.
+"""The testbed's tools: the ``teleop`` command and what its subcommands run.
 
-Imported before numpy by every command and process: one BLAS thread per process.
-The core calls BLAS only while it builds a controller (Lyapunov, ZOH) and for
-the transparency estimate's projections (one output a row, the same bits with
-any thread count); the metrics' long sums are compiled loops
-(``common.metrics.weighted_sum``), since BLAS's dot splits those among its
-threads. OpenBLAS's idle threads spin on a core after each call, which on a
-2-core machine takes a core from a sweep worker or from a real-time loop.
+``teleop.cli`` is the entry point; ``teleop.live`` starts and supervises the three
+processes (``teleop run``), ``teleop.soak`` plays and judges soak profiles,
+``teleop.offline`` runs the offline simulator (``sim``, ``sweep``, ``compare``),
+``teleop.report`` turns results into one HTML page, ``teleop.bench`` measures.
+Importing this package keeps BLAS to one thread (``common.runtime.blas``), before numpy.
 """
 
-import os
-
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import common.runtime.blas  # noqa: F401

@@ -19,7 +19,7 @@ watchdog trips. The offline real-time factor is one ``simulate`` run (the
 compiled loop), one ``simulate_stepwise`` run (the processes' Python parts
 stepped tick by tick) and one naive run (two ``NaiveSide`` with a fixed lag).
 Sweep throughput: simulated seconds per wall second of ``teleop sweep``'s
-local runner itself (``teleop.sweep.run_local``: its pool on every core, the
+local runner itself (``teleop.offline.sweep.run_local``: its pool on every core, the
 batches of LANES seeds, the groups whose controllers share the channel's
 draws), over 64 seeds of anfis-dob, pid and rbf by default (eight groups, so
 that 1, 2, 4 or 8 cores finish together), without writing the rows; and the
@@ -32,6 +32,7 @@ warm in both). Medians throughout; on a shared 2-core VM expect 10-20 % spread.
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
@@ -46,18 +47,51 @@ from typing import Any
 import numpy as np
 
 from benchmarks.naive import NaiveSide
-from common.codec import fields
 from common.config import Config
-from common.coupling import Remote
+from common.coupling.select import Remote
 from common.jit import entry
-from common.lockstep import LANES, make_sides, simulate, simulate_lanes
-from common.side import LOG_WIDTH, ROW_WIDTH, SideK, SideState, log_views, side_advance, side_control
-from common.stepwise import simulate_stepwise
+from common.net.codec import fields
+from common.side.step import LOG_WIDTH, ROW_WIDTH, SideK, SideState, log_views, side_advance, side_control
+from common.sim.lockstep import LANES, make_sides, simulate, simulate_lanes
+from common.sim.stepwise import simulate_stepwise
+from teleop.args import add_config_args, positive_float
 from teleop.hostinfo import host_facts
-from teleop.simcmd import ALL
+from teleop.offline.sim import ALL
 
 CHUNK = 100  # ticks per timed chunk of the compiled loop
 ALL_SWEPT = ("anfis-dob", "pid", "rbf")  # the controllers of the issue's sweep
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    b = sub.add_parser(
+        "bench",
+        help="measure step cost, offline real-time factor, sweep throughput and start-up, beside a naive baseline",
+        description="Per-side control+plant step cost (median, p99) for every controller, the offline "
+        "real-time factor, the sweep throughput and the processes' start-up time, each beside the naive "
+        "numpy reference (benchmarks/naive.py) measured in the same run.",
+    )
+    b.add_argument(
+        "--steps", type=positive_float, default=5000, metavar="N", help="timed steps per controller (default: 5000)"
+    )
+    b.add_argument(
+        "--duration",
+        type=positive_float,
+        default=20.0,
+        metavar="S",
+        help="simulated seconds for the real-time factor (default: 20)",
+    )
+    b.add_argument(
+        "--repeats", type=positive_float, default=3, metavar="N", help="offline runs to take the median of (default: 3)"
+    )
+    b.add_argument(
+        "--sweep-runs",
+        type=positive_float,
+        default=192,
+        metavar="N",
+        help="runs of --duration seconds in the sweep throughput figure, a third per controller (default: 192)",
+    )
+    add_config_args(b)
+    b.add_argument("--json", action="store_true", help="print JSON instead of a table")  # fmt: skip
 
 
 def _stats_us(ns: list[float] | np.ndarray) -> dict[str, float]:
@@ -185,8 +219,8 @@ def sweep_throughput(cfg: Config, runs: int = 192, duration: float = 20.0, naive
     pool on every core started inside the clock, the batches of LANES seeds, the groups that
     share the channel's draws) over anfis-dob, pid and rbf with ceil(``runs`` / 3) seeds each,
     without writing the rows; or of the naive pair (``naive``) on a pool started before the clock."""
-    from common.grid import runs as grid_runs
-    from teleop.sweep import batches, groups, run_local
+    from teleop.offline.grid import runs as grid_runs
+    from teleop.offline.sweep import batches, groups, run_local
 
     c = replace(cfg, sim=replace(cfg.sim, duration=duration))
     cores = os.cpu_count() or 1
@@ -217,7 +251,7 @@ def startup_s(role: str, dt: float, rerun: bool = False) -> float | None:
     import tempfile
     from pathlib import Path
 
-    from teleop.tracefile import read_trace, trace_path
+    from common.runtime.tracefile import read_trace, trace_path
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.time()

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from common.config import Config
-from common.fuzzy import AdaptiveBasis, AdaptiveParams
-from common.impedance import ImpedanceParams
-from common.lockstep import simulate
-from common.metrics import compute
+from common.control.fuzzy import AdaptiveBasis, AdaptiveParams
+from common.control.impedance import ImpedanceParams
+from common.sim.lockstep import simulate
+from common.sim.metrics import compute
 
 
 def _slave_error(cfg: Config, controller: str) -> float:

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from common.config import ConfigError, from_dict, from_toml
-from common.lockstep import SimResult, simulate
-from common.metrics import compute
-from common.side import LOG_COLUMNS
-from teleop.sideproc import COLUMN, load_side_trace
+from common.runtime.sideloop import COLUMN, load_side_trace
+from common.side.step import LOG_COLUMNS
+from common.sim.lockstep import SimResult, simulate
+from common.sim.metrics import compute
 
 ROOT = Path(__file__).resolve().parents[1]
 TELEOP = [sys.executable, "-m", "teleop"]
@@ -204,8 +204,8 @@ def _pd(controller: str, extra: dict | None = None, channel: dict | None = None)
 
 
 def test_pd_damping_law_pulls_each_side_toward_the_others_delayed_joints() -> None:
-    from common.arm import gravity
     from common.config import Config
+    from common.model.arm import gravity
 
     constant = {"delay": {"model": "constant", "mean": 0.1}}
     r = _pd("nominal", channel={"m2s": constant, "s2m": constant})

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from common import arm
-from common.arm import ArmParams
-from common.integrate import State, rk4_step
+from common.model import arm
+from common.model.arm import ArmParams
+from common.model.integrate import State, rk4_step
 
 P = ArmParams().k
 

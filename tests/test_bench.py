@@ -42,9 +42,9 @@ def test_the_naive_baseline_is_the_same_computation() -> None:
     import numpy as np
 
     from benchmarks.naive import NaiveSide
-    from common.codec import StateMsg
     from common.config import Config
-    from common.lockstep import make_sides
+    from common.net.codec import StateMsg
+    from common.build import make_sides
 
     cfg = Config()
     for c in ("anfis-dob", "anfis", "dob", "rbf", "pid", "nominal"):
@@ -79,5 +79,5 @@ def test_warm_writes_the_bytecode_a_process_then_reads(tmp_path: Path) -> None:
     assert re.search(r"code object from '.*m\.cpython-\d+\.pyc'", r.stderr), r.stderr[-2000:]
     # This checkout: the session's warm-up (conftest) wrote every module the processes import.
     for name in PACKAGES:
-        for src in (ROOT / name).glob("*.py"):
+        for src in (ROOT / name).rglob("*.py"):
             assert Path(importlib.util.cache_from_source(str(src))).exists(), src

@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from common.channel import ERF_ONE, DelayParams, LinkParams, draw_delay, load_delay_trace, standard_pareto
-from common.codec import KIND_MASTER, CodecError, StateMsg, decode, encode
 from common.config import ConfigError, from_dict
-from common.link import SimLink
-from common.linkmodel import LinkModel
+from common.net.codec import KIND_MASTER, CodecError, StateMsg, decode, encode
+from common.net.delays import ERF_ONE, DelayParams, draw_delay, standard_pareto
+from common.net.link import LinkParams
+from common.runtime.configfile import load, read_delay_trace
+from common.net.link import LinkModel
+from common.sim.simlink import SimLink
 
 N = 20_000
 
@@ -152,7 +154,7 @@ def test_ou_rate_bound_is_enforced_when_it_binds() -> None:
 def test_trace_replays_in_order_and_loops(tmp_path: Path) -> None:
     f = tmp_path / "delays.txt"
     f.write_text("# measured\n0.1\n0.2, extra column\n\n0.15\n")
-    trace = load_delay_trace(str(f))
+    trace = read_delay_trace(str(f))
     assert list(trace) == [0.1, 0.2, 0.15]
     m, rng = LinkModel(LinkParams(delay=DelayParams(model="trace", trace_file=str(f))), trace), np.random.default_rng(0)
     assert [m.draw_delay(0.0, rng) for _ in range(5)] == [0.1, 0.2, 0.15, 0.1, 0.2]
@@ -164,9 +166,13 @@ def test_bad_trace_files_are_explained(tmp_path: Path) -> None:
     bad = tmp_path / "bad.txt"
     bad.write_text("0.1\nabc\n")
     with pytest.raises(ValueError, match=r"bad.txt:2: not a delay"):
-        load_delay_trace(str(bad))
+        read_delay_trace(str(bad))
+    cfg, nope = tmp_path / "trace.toml", tmp_path / "nope"
+    cfg.write_text(f'[channel.m2s.delay]\nmodel = "trace"\ntrace_file = "{nope}"\n')
     with pytest.raises(ConfigError, match=r"channel\.m2s\.delay\.trace_file: cannot read"):
-        from_dict({"channel": {"m2s": {"delay": {"model": "trace", "trace_file": str(tmp_path / "nope")}}}})
+        load(cfg)
+    with pytest.raises(ConfigError, match=r"channel\.m2s\.delay\.trace_file: cannot read"):
+        load(None, ["channel.m2s.delay.model=trace", f"channel.m2s.delay.trace_file={nope}"])
 
 
 # ------------------------------------------------------------------ loss

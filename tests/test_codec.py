@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common.codec import (
+from common.net.codec import (
     KIND_MASTER,
     KIND_SLAVE,
     SIZE,

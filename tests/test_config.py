@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from common.config import Config, ConfigError, from_dict, from_toml, load, to_toml
+from common.config import Config, ConfigError, from_dict, from_toml, to_toml
+from common.runtime.configfile import load
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.arm import ArmParams
 from common.config import ConfigError, from_dict
-from common.lockstep import simulate
-from common.plant import GM_RATE, DisturbanceParams, WaterParams, current, gauss_markov, plant_params
+from common.model.arm import ArmParams
+from common.model.plant import GM_RATE, DisturbanceParams, WaterParams, current, gauss_markov, plant_params
+from common.sim.lockstep import simulate
 
 GM = {"enabled": True, "current_gm_mu": 0.5, "current_gm_sigma": 0.05, "current_gm_bound": 1.0}
 

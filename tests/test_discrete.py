@@ -1,4 +1,4 @@
-"""common.discrete is scipy.signal.cont2discrete bit for bit, and the processes start without scipy.signal/stats."""
+"""common.control.discrete is scipy.signal.cont2discrete bit for bit; the processes start without scipy.signal/stats."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-from common.discrete import METHODS, ss_discretize, tf_discretize
+from common.control.discrete import METHODS, ss_discretize, tf_discretize
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -48,11 +48,11 @@ def test_bad_input_is_refused_with_a_clear_error() -> None:
         tf_discretize([1.0], [0.0, 1.0], 0.001, "zoh")
 
 
-@pytest.mark.parametrize("module", ["teleop.sideproc", "channel.process"])
+@pytest.mark.parametrize("module", ["master.process", "slave.process", "channel.process"])
 def test_the_processes_start_without_scipy_signal_or_stats_or_rerun(module: str) -> None:
     """Importing scipy.signal or scipy.stats costs a real-time process ~2 s of start-up here, and
     Rerun 0.6-1.0 s, which a ``--no-rerun`` process (a log without sinks) must not pay."""
-    code = (f"import sys, {module}; from teleop.live_log import LiveLog; LiveLog('slave', 'r', None, None); "
+    code = (f"import sys, {module}; from common.runtime.live_log import LiveLog; LiveLog('slave', 'r', None, None); "
             "print(sorted(m for m in ('scipy.signal', 'scipy.stats', 'rerun') if m in sys.modules))")  # fmt: skip
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -60,6 +60,6 @@ def test_the_processes_start_without_scipy_signal_or_stats_or_rerun(module: str)
 
 
 def test_a_side_process_does_not_load_scipy_special_which_only_the_channel_uses() -> None:
-    code = "import sys, teleop.sideproc; print('scipy.special' in sys.modules)"
+    code = "import sys, slave.process; print('scipy.special' in sys.modules)"
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and r.stdout.strip() == "False", (r.stdout, r.stderr)

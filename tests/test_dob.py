@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from common.arm import ArmParams
 from common.config import Config
-from common.controller import ImpedanceController
-from common.dob import Biquad
-from common.plant import DisturbanceParams, Plant
-from common.scenario import DesiredPath, PathParams
+from common.control.controller import ImpedanceController
+from common.control.dob import Biquad
+from common.coupling.scenario import DesiredPath, PathParams
+from common.model.arm import ArmParams
+from common.model.plant import DisturbanceParams, Plant
 
 DT = 1e-3
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from common.config import ConfigError, from_dict
-from common.environment import wall_force
-from common.lockstep import simulate
+from common.coupling.environment import wall_force
+from common.sim.lockstep import simulate
 
 WALL = ((0.0, 1.9), (0.0, -1.0), 2000.0, 20.0)  # the default: the line y = 1.9 m, free side below
 

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teleop.runner import free_port, wait_port
-from teleop.sideproc import load_side_trace
-from teleop.tracefile import read_trace, trace_path
+from common.runtime.sideloop import load_side_trace
+from common.runtime.tracefile import read_trace, trace_path
+from teleop.live.supervisor import free_port, wait_port
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -17,7 +17,7 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from common.codec import KIND_MASTER, KIND_SLAVE, StateMsg, encode, run_tag
+from common.net.codec import KIND_MASTER, KIND_SLAVE, StateMsg, encode, run_tag
 
 ROOT = Path(__file__).resolve().parents[1]
 

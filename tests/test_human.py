@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from common.config import ConfigError, from_dict
-from common.lockstep import simulate
-from common.metrics import rms_norm
-from common.scenario import DesiredPath, desired
+from common.coupling.scenario import DesiredPath, desired
+from common.sim.lockstep import simulate
+from common.sim.metrics import rms_norm
 
 HAND = {"model": "spring-damper", "offset": [0.0, 0.0], "amplitude": [0.0, 0.0]}
 

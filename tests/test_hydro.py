@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from common.arm import ArmParams, kinetic_energy, potential_energy
 from common.config import ConfigError, from_dict
-from common.hydro import MorisonParams, added_mass, buoyancy_potential, morison_torque, strip_drag
-from common.lockstep import simulate
-from common.metrics import compute
-from common.plant import DisturbanceParams, Plant, WaterParams
+from common.model.arm import ArmParams, kinetic_energy, potential_energy
+from common.model.hydro import MorisonParams, added_mass, buoyancy_potential, morison_torque, strip_drag
+from common.model.plant import DisturbanceParams, Plant, WaterParams
+from common.sim.lockstep import simulate
+from common.sim.metrics import compute
 
 ARM = ArmParams(l1=1.0, l2=0.8)
 RNG = np.random.default_rng(3)

@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 
 from common import jit
-from common.channel import LinkParams
 from common.config import from_dict
-from common.linkplan import _plan_per_packet, bucket_order, plan, stable_order
-from common.lockstep import SimResult, simulate, simulate_lanes
-from common.metrics import compute
-from common.side import METRIC_COLUMNS
-from common.stepwise import simulate_stepwise
+from common.net.link import LinkParams
+from common.side.step import METRIC_COLUMNS
+from common.sim.linkplan import _plan_per_packet, bucket_order, plan, stable_order
+from common.sim.lockstep import SimResult, simulate, simulate_lanes
+from common.sim.metrics import compute
+from common.sim.stepwise import simulate_stepwise
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -113,7 +113,7 @@ def test_the_ring_of_sent_states_is_large_enough_and_its_size_matters(case: str,
     """The loop keeps the sent states in a ring of ``ring_size`` rows: a ring as long as the run
     gives the same bits, and one a quarter the size (rows rewritten before their packets
     arrive) does not, so the comparisons above would catch a ring too small."""
-    from common import lanelinks
+    from common.sim import lanelinks
 
     cfg = from_dict(CASES[case])
     ref = simulate(cfg, "anfis-dob", seed=7)
@@ -207,11 +207,15 @@ def test_a_queue_limit_the_vectorized_draw_would_break_falls_back_to_per_packet(
 def test_the_cache_is_keyed_on_the_whole_core(tmp_path: Path) -> None:
     """numba keys a cached function on its own file; an edit to a file it inlines must start a new cache."""
     assert jit.source_hash() in str(jit.cache_dir())
-    for p in (ROOT / "common").glob("*.py"):
-        (tmp_path / p.name).write_bytes(p.read_bytes())
+    for p in (ROOT / "common").rglob("*.py"):
+        (tmp_path / p.relative_to(ROOT / "common")).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / p.relative_to(ROOT / "common")).write_bytes(p.read_bytes())
     before = jit.source_hash(tmp_path)
     assert before == jit.source_hash()
-    arm = tmp_path / "arm.py"
+    runtime = tmp_path / "runtime" / "clock.py"  # the process runtime holds no kernel: not in the key
+    runtime.write_text(runtime.read_text() + "\n# an edit\n")
+    assert jit.source_hash(tmp_path) == before
+    arm = tmp_path / "model" / "arm.py"
     arm.write_text(arm.read_text() + "\n# an edit\n")
     assert jit.source_hash(tmp_path) != before
 
@@ -264,9 +268,9 @@ def test_one_step_call_is_the_two_call_path(case: str, controller: str) -> None:
     """``Side.step`` (the processes' one compiled call a tick, its packet written in place) against
     ``Side.control`` + ``advance`` + ``divergence`` with Python values: the same rows, packets and
     states, bit for bit, through a watchdog trip (nothing from the other side for 300 ticks) and back."""
-    from common.codec import encode, fields
-    from common.lockstep import make_sides
-    from common.side import LOG_WIDTH, ROW_WIDTH
+    from common.net.codec import encode, fields
+    from common.side.step import LOG_WIDTH, ROW_WIDTH
+    from common.build import make_sides
 
     cfg = from_dict(CASES[case])
     vmax, emax, dt, lag = cfg.sim.max_joint_speed, cfg.sim.max_task_error, cfg.sim.dt, 40

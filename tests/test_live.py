@@ -17,11 +17,11 @@ from scipy import stats
 
 from channel.process import load_channel_trace
 from common.config import Config
-from common.ledger import CAUSES
-from common.lockstep import simulate
-from common.metrics import compute
-from teleop.sideproc import ARM_EVERY, load_side_trace
-from teleop.tracefile import read_trace, trace_path
+from common.runtime.sideloop import ARM_EVERY, load_side_trace
+from common.runtime.tracefile import read_trace, trace_path
+from common.sim.lockstep import simulate
+from common.sim.metrics import compute
+from teleop.soak.ledger import CAUSES
 from tests.test_sim import _read_scalars
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -260,14 +260,14 @@ def test_bad_config_stops_the_run_before_any_process_starts(tmp_path: Path) -> N
     (["save", "f.rrd"], ("save", "f.rrd")), (["connect", "rerun+http://h:1/proxy"], ("connect", "rerun+http://h:1/proxy")),
 ])  # fmt: skip
 def test_rerun_sink_choices_parse(tokens, expected) -> None:
-    from teleop.runner import parse_rerun
+    from teleop.live.supervisor import parse_rerun
 
     assert parse_rerun(tokens) == expected
 
 
 @pytest.mark.parametrize("tokens", [["save"], ["spawn", "x"], ["bogus"], ["connect"], ["off", "a", "b"]])
 def test_bad_rerun_sink_choices_are_explained(tokens) -> None:
-    from teleop.runner import parse_rerun
+    from teleop.live.supervisor import parse_rerun
 
     with pytest.raises(ValueError, match="--rerun"):
         parse_rerun(tokens)

@@ -44,7 +44,7 @@ def test_the_relay_writes_every_row_and_the_process_never_loads_rerun(tmp_path: 
         import sys, os, time
         import numpy as np
         from pathlib import Path
-        from teleop.live_log import LiveLog
+        from common.runtime.live_log import LiveLog
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))  # as a real-time side runs
         log = LiveLog("slave", "relaytest", Path({str(rrd)!r}), None, period=0.05)
         log.table("side", {LAYOUT!r})
@@ -85,7 +85,7 @@ def test_a_dead_relay_is_reported_and_counted_and_the_loop_goes_on(tmp_path: Pat
         import os, signal, time
         import numpy as np
         from pathlib import Path
-        from teleop.live_log import LiveLog
+        from common.runtime.live_log import LiveLog
         log = LiveLog("master", "relaytest", Path({str(tmp_path / "m.rrd")!r}), None, period=0.02)
         log.table("side", {LAYOUT!r})
         os.kill(log._child.pid, signal.SIGKILL)
@@ -114,7 +114,7 @@ def test_a_sigkilled_process_keeps_what_it_handed_over(tmp_path: Path) -> None:
         import time
         import numpy as np
         from pathlib import Path
-        from teleop.live_log import LiveLog
+        from common.runtime.live_log import LiveLog
         log = LiveLog("slave", "relaytest", Path({str(rrd)!r}), None, period=0.02)
         log.table("side", {LAYOUT!r})
         k = np.arange(1000)
@@ -143,8 +143,8 @@ def test_a_stuck_relay_costs_bounded_memory_and_close_does_not_hang(tmp_path: Pa
         import os, signal, time
         import numpy as np
         from pathlib import Path
-        from teleop import live_log
-        from teleop.live_log import LiveLog
+        from common.runtime import live_log
+        from common.runtime.live_log import LiveLog
         live_log.BACKLOG_BYTES = 8 << 20
         log = LiveLog("slave", "relaytest", Path({str(tmp_path / "s.rrd")!r}), None, period=0.02)
         log.table("side", {LAYOUT!r})

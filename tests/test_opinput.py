@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 
 from common.config import from_dict
-from common.coupling import INPUT, coupling_state, set_operator_input
-from common.scenario import DesiredPath, HumanForceParams, PathParams, human_force
-from teleop import opinput
-from teleop.opinput import EV_ABS, EV_REL, EV_SYN, EVENT, EvdevInput, ScriptInput, open_input
-from teleop.sideproc import COLUMN, load_side_trace, operator_input
+from common.coupling.scenario import DesiredPath, HumanForceParams, PathParams, human_force
+from common.coupling.select import INPUT, coupling_state, set_operator_input
+from common.runtime.sideloop import COLUMN, load_side_trace
+from master import opinput
+from master.opinput import EV_ABS, EV_REL, EV_SYN, EVENT, EvdevInput, ScriptInput, open_input
+from master.process import operator_input
 
 ROOT = Path(__file__).resolve().parents[1]
 PATH = DesiredPath(PathParams(), (1.0, 1.2)).k
@@ -161,7 +162,7 @@ def test_a_live_run_follows_a_stick_pushed_right(tmp_path: Path) -> None:
 
 
 def test_offline_the_device_model_is_the_hand() -> None:
-    from common.lockstep import simulate
+    from common.sim.lockstep import simulate
 
     hand = {"model": "spring-damper", "offset": [0.0, 0.0], "amplitude": [0.0, 0.0]}
     a = simulate(from_dict({"sim": {"duration": 1.0}, "coupling": {"human": hand}}), "pid", seed=1)
@@ -186,8 +187,8 @@ def test_auto_with_an_unreadable_device_falls_back_to_the_model(monkeypatch, cap
 
 
 def test_a_hold_before_any_control_tick_computes_its_own_trig() -> None:
-    from common.lockstep import make_side
-    from common.plant import plant_step
+    from common.model.plant import plant_step
+    from common.build import make_side
 
     cfg = from_dict({"master": {"q0": [0.0, 0.0], "dq0": [0.5, -0.3]}})
     side = make_side(cfg, "master", "pid", 0)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from common.config import from_dict
-from common.lockstep import SimResult, simulate
-from common.passivity import E_IN, E_OUT, account, damping_gain, excess
+from common.coupling.passivity import E_IN, E_OUT, account, damping_gain, excess
+from common.sim.lockstep import SimResult, simulate
 
 HAND = {"model": "spring-damper", "offset": [0.0, 0.0], "amplitude": [0.0, 0.0]}
 

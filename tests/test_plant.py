@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from common import arm
-from common.arm import ArmParams
-from common.impedance import IdealResponse, ImpedanceParams, ideal_error_trajectory
-from common.plant import DisturbanceParams, Plant, WaterParams
+from common.control.impedance import IdealResponse, ImpedanceParams, ideal_error_trajectory
+from common.model import arm
+from common.model.arm import ArmParams
+from common.model.plant import DisturbanceParams, Plant, WaterParams
 
 P = ArmParams()
 PK = P.k

@@ -1,4 +1,4 @@
-"""The core's branch-free sin/cos and exp (common.polymath) against libm, and the plant's SIMD lanes."""
+"""The core's branch-free sin/cos and exp (common.model.polymath) against libm, and the plant's SIMD lanes."""
 
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from common import jit
-from common.arm import ArmParams, trig
-from common.fuzzy import memberships
-from common.integrate import combine
-from common.plant import (
+from common.control.fuzzy import memberships
+from common.model.arm import ArmParams, trig
+from common.model.integrate import combine
+from common.model.plant import (
     DisturbanceParams,
     WaterParams,
     plant_params,
@@ -24,7 +24,7 @@ from common.plant import (
     rk4_dry,
     rk4_general,
 )
-from common.polymath import EXP_HI, EXP_LO, exp, sincos
+from common.model.polymath import EXP_HI, EXP_LO, exp, sincos
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -139,7 +139,7 @@ def test_exp_at_its_edges() -> None:
 def test_exp_compiled_vectorized_and_as_python_gives_the_same_bits(tmp_path: Path) -> None:
     xs = _exp_sample()
     out = tmp_path / "exp.npy"
-    script = ("import sys, numpy as np; sys.path.insert(0, sys.argv[2]); from common.polymath import exp; "
+    script = ("import sys, numpy as np; sys.path.insert(0, sys.argv[2]); from common.model.polymath import exp; "
               "from tests.test_polymath import _exp_sample; "
               "np.save(sys.argv[1], np.array([exp(float(x)) for x in _exp_sample()]))")  # fmt: skip
     env = {**os.environ, "TELEOP_JIT": "0"}

@@ -11,9 +11,9 @@ import pytest
 import zenoh
 
 from channel.scheduler import ReleaseLoop
-from teleop import origin
-from teleop.clock import Recent, RunClock, Ticker
-from teleop.stats import summary
+from common.runtime import origin
+from common.runtime.clock import Recent, RunClock, Ticker
+from common.runtime.stats import summary
 
 
 def test_ticks_are_due_on_absolute_deadlines_without_drift() -> None:
@@ -96,7 +96,7 @@ def _session(port: int, role: str) -> zenoh.Session:
 
 @pytest.fixture
 def two_sessions():
-    from teleop.runner import free_port
+    from teleop.live.supervisor import free_port
 
     port = free_port()
     a = _session(port, "listen")
@@ -146,8 +146,8 @@ def test_summary_orders_its_percentiles() -> None:
 def test_a_status_is_kept_within_one_page_on_its_topic_and_in_its_checkpoint(two_sessions, tmp_path) -> None:
     """Twenty long events would make a status span pages, which a SIGKILL could tear: the
     oldest are left out, the same text goes on the topic and into the file."""
-    from teleop.sideproc import publish_status
-    from teleop.tracefile import PAGE_BYTES, Checkpoint, IOThread
+    from common.runtime.process import publish_status
+    from common.runtime.tracefile import PAGE_BYTES, Checkpoint, IOThread
 
     a, b = two_sessions
     got: list[str] = []

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from common.codec import KIND_MASTER, KIND_SLAVE, StateMsg, encode, run_tag
-from common.receiver import Receiver
+from common.net.codec import KIND_MASTER, KIND_SLAVE, StateMsg, encode, run_tag
+from common.net.receiver import Receiver
 
 TAG = run_tag("r1")
 

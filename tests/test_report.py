@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from teleop.study import Sweep, collect, robustness, stable_up_to
+from teleop.report.study import Sweep, collect, robustness, stable_up_to
 
 ROOT = Path(__file__).resolve().parents[1]
 ARCHS = ("paper", "position-force", "wave", "pd-damping", "tdpa")

@@ -7,12 +7,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from common.channel import LinkParams
 from common.config import Config, ConfigError, from_dict
-from common.lockstep import make_sides, simulate
-from common.metrics import compute
-from common.safety import SafetyParams, Watchdog, limit
-from common.side import LOG_COLUMNS
+from common.control.safety import SafetyParams, Watchdog, limit
+from common.net.link import LinkParams
+from common.side.step import LOG_COLUMNS
+from common.build import make_sides
+from common.sim.lockstep import simulate
+from common.sim.metrics import compute
 
 DT = 1e-3
 FC = sum(w for name, w in LOG_COLUMNS[: [n for n, _ in LOG_COLUMNS].index("f_coupling")])  # its log column

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from common.codec import KIND_MASTER, StateMsg, encode, run_tag
-from teleop.secure import generate
+from common.net.codec import KIND_MASTER, StateMsg, encode, run_tag
+from teleop.live.secure import generate
 
 ROOT = Path(__file__).resolve().parents[1]
 

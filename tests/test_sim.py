@@ -14,8 +14,8 @@ import pytest
 from scipy import stats
 
 from common.config import Config
-from common.lockstep import simulate
-from common.metrics import compute
+from common.sim.lockstep import simulate
+from common.sim.metrics import compute
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -148,7 +148,7 @@ def _read_scalars(path: Path, entity: str) -> np.ndarray:
 
 def test_ks_of_sorted_delays_equals_scipy_kstest() -> None:
     """The metrics' KS test (one sort, no re-checks) gives scipy's statistic and p-value exactly."""
-    from common.metrics import ks_sorted
+    from common.sim.metrics import ks_sorted
 
     law = stats.foldnorm(10.0, scale=0.01)
     rng = np.random.default_rng(3)
@@ -162,7 +162,7 @@ def test_the_metrics_search_and_running_sum_are_numpys() -> None:
     """``last_at_or_before`` is ``np.searchsorted(t, x, "right") - 1`` on ascending ticks (ties,
     gaps, and x before the first and after the last tick included); ``running_sum`` is
     ``np.cumsum((a + b) * w)``, bit for bit (the channel energy's sign at 0 included)."""
-    from common.metrics import last_at_or_before, running_sum
+    from common.sim.metrics import last_at_or_before, running_sum
 
     rng = np.random.default_rng(8)
     t = np.cumsum(rng.integers(1, 4, 3000)) * 1e-3  # ticks with gaps
@@ -182,7 +182,7 @@ def test_the_metrics_search_and_running_sum_are_numpys() -> None:
 def test_weighted_sum_adds_in_index_order() -> None:
     """``weighted_sum`` is the plain in-order sum of p[i] * w[i], bit for bit (what makes it the
     same in every process: BLAS's dot would split a long one among threads)."""
-    from common.metrics import weighted_sum
+    from common.sim.metrics import weighted_sum
 
     rng = np.random.default_rng(9)
     for n in (0, 1, 7, 20_000):
@@ -201,8 +201,8 @@ import numpy  # first, so that teleop's one-BLAS-thread default does not apply
 import teleop
 from dataclasses import replace
 from common.config import Config
-from common.lockstep import simulate
-from common.metrics import compute
+from common.sim.lockstep import simulate
+from common.sim.metrics import compute
 cfg = Config()
 cfg = replace(cfg, sim=replace(cfg.sim, duration=20.0))  # 20,000 ticks: BLAS threads a dot this long
 print(json.dumps(compute(cfg, simulate(cfg, sys.argv[1], 3)), sort_keys=True))
@@ -228,7 +228,7 @@ def test_tick_periods_are_the_default_exactly_when_every_tick_held_one_period() 
     """``tick_periods`` is None (one period each) for an offline run's ticks and any run
     without a gap, and numpy's rounded gaps otherwise: a gap of 1.5 periods rounds to 2, a NaN
     never passes for one period; ``impedance_error`` gives the same bits either way."""
-    from common.metrics import impedance_error, tick_periods
+    from common.sim.metrics import impedance_error, tick_periods
 
     def numpys(t: np.ndarray, dt: float) -> np.ndarray:
         return np.append(np.maximum(1, np.round(np.diff(t) / dt)), 1).astype(int)

@@ -125,7 +125,7 @@ def test_memory_was_sampled_and_the_recording_holds_the_soak(default_soak) -> No
 
 
 def _slave_ticks(out: Path) -> list[dict]:
-    from teleop.sideproc import load_side_trace
+    from common.runtime.sideloop import load_side_trace
 
     dirs = [out, *sorted((out / "restarts").glob("slave-*"))]
     return [{"dir": d, "ticks": len(load_side_trace(d, "slave")["k"])} for d in dirs]

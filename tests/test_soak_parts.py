@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.codec import KIND_MASTER, StateMsg, encode, run_tag
-from common.config import ConfigError, load
-from common.hostile import REASONS, craft
-from common.ledger import classify
-from common.receiver import Receiver
-from common.soak import load_profile, profile_from_toml, schedule
+from common.config import ConfigError
+from common.net.codec import KIND_MASTER, StateMsg, encode, run_tag
+from common.net.receiver import Receiver
+from common.runtime.configfile import load
+from teleop.soak.hostile import REASONS, craft
+from teleop.soak.ledger import classify
+from teleop.soak.profile import load_profile, profile_from_toml, schedule
 
 CFG = load(None)
 BASE = {"m2s": CFG.channel.m2s, "s2m": CFG.channel.s2m}
@@ -114,8 +115,8 @@ def test_each_hostile_packet_is_rejected_for_its_reason(reason: str) -> None:
 
 
 def test_ticks_skipped_across_a_phase_edge_are_counted_in_both_phases() -> None:
-    from common.soak import Slot
-    from teleop.soakreport import Sides, _side_row
+    from teleop.soak.profile import Slot
+    from teleop.soak.report import Sides, _side_row
 
     sides = Sides.__new__(Sides)
     sides.dt = 1e-3

@@ -12,12 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common import metrics
-from common.config import ConfigError, load
-from common.grid import Axis, apply, config_of, parse_values, runs
-from common.lockstep import KEEP_TICKS, channel_plans, simulate
-from common.metrics import _delay_stats, compute, delay_stats
-from teleop.sweep import batches, flatten, groups
+from common.config import ConfigError
+from common.runtime.configfile import load
+from common.sim import metrics
+from common.sim.lockstep import KEEP_TICKS, channel_plans, simulate
+from common.sim.metrics import _delay_stats, compute, delay_stats
+from teleop.offline.grid import Axis, apply, config_of, parse_values, runs
+from teleop.offline.sweep import batches, flatten, groups
 
 ROOT = Path(__file__).resolve().parents[1]
 TELEOP = [sys.executable, "-m", "teleop"]
@@ -160,8 +161,13 @@ def test_the_channel_draw_is_kept_read_only_and_not_for_a_trace(tmp_path: Path) 
     trace = tmp_path / "d.txt"
     trace.write_text("0.1\n0.12\n")
     link = replace(cfg.channel.m2s, delay=replace(cfg.channel.m2s.delay, model="trace", trace_file=str(trace)))
-    b = channel_plans(link, cfg.channel.s2m, 5, 300, 1e-3)
-    assert channel_plans(link, cfg.channel.s2m, 5, 300, 1e-3) is not b  # the file is read again
+    traces = {"m2s": np.array([0.1, 0.12])}
+    b = channel_plans(link, cfg.channel.s2m, 5, 300, 1e-3, traces)
+    assert channel_plans(link, cfg.channel.s2m, 5, 300, 1e-3, traces) is not b  # the delays are not in the key
+    c = channel_plans(link, cfg.channel.s2m, 5, 300, 1e-3, {"m2s": np.array([0.1, 0.13])})
+    assert not np.array_equal(b[0].due, c[0].due)  # other recorded delays, other plan
+    with pytest.raises(ValueError, match=r"channel\.m2s\.delay\.trace_file: the trace law"):
+        channel_plans(link, cfg.channel.s2m, 5, 300, 1e-3)  # none given
     n = KEEP_TICKS + 1  # too long to keep
     assert channel_plans(cfg.channel.m2s, cfg.channel.s2m, 5, n, 1e-3) is not channel_plans(
         cfg.channel.m2s, cfg.channel.s2m, 5, n, 1e-3
@@ -186,11 +192,11 @@ def test_kept_delay_stats_are_the_computed_ones_and_not_shared() -> None:
 
 def test_a_batchs_links_are_kept_for_the_same_plans_only_and_equal_the_computed_ones() -> None:
     """The runs of a cell's controllers share their batch's deliveries, ring and per-run delays and
-    counts (``common.lanelinks.links``): kept for the very same plan objects only (not for equal
+    counts (``common.sim.lanelinks.links``): kept for the very same plan objects only (not for equal
     ones, other seeds, lengths or lane counts, nor where the plans are not kept), and equal to
     what each run's plan gives, for runs that end early too."""
-    from common import lanelinks as ll
-    from common.lockstep import _channel_plans, keeps_plans
+    from common.sim import lanelinks as ll
+    from common.sim.lockstep import _channel_plans, keeps_plans
 
     cfg = load(None)
     lossy = replace(cfg.channel.m2s, loss=0.1, duplicate=0.05, corrupt=0.05)

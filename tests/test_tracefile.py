@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teleop.tracefile import Checkpoint, IOThread, TraceWriter, read_trace
+from common.runtime.tracefile import Checkpoint, IOThread, TraceWriter, read_trace
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -67,7 +67,7 @@ def test_a_sigkilled_writer_loses_at_most_one_batch(tmp_path: Path) -> None:
     code = textwrap.dedent(f"""
         import os, signal, sys, time
         from pathlib import Path
-        from teleop.tracefile import IOThread, TraceWriter
+        from common.runtime.tracefile import IOThread, TraceWriter
         w = TraceWriter(Path({str(path)!r}), ("k",), batch=100, io=IOThread())
         for k in range(1050):
             w.append((k,))
@@ -108,7 +108,7 @@ def test_a_sigkilled_checkpoint_writer_leaves_a_whole_status(tmp_path: Path) -> 
     code = textwrap.dedent(f"""
         import json
         from pathlib import Path
-        from teleop.tracefile import Checkpoint
+        from common.runtime.tracefile import Checkpoint
         c = Checkpoint(Path({str(path)!r}))
         k = 0
         while True:

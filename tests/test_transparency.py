@@ -10,10 +10,10 @@ import pytest
 from scipy import signal
 
 from common.config import ConfigError, from_dict
-from common.lockstep import simulate
-from common.metrics import compute, exchange
-from common.scenario import HumanForceParams, chirp_phase
-from common.transparency import impedance
+from common.coupling.scenario import HumanForceParams, chirp_phase
+from common.sim.lockstep import simulate
+from common.sim.metrics import compute, exchange
+from common.sim.transparency import impedance
 
 DT = 1e-3
 

@@ -83,7 +83,7 @@ def test_master_and_channel_on_one_host_slave_on_another(two_hosts, tmp_path: Pa
 
 def test_router_alternative_all_three_as_clients(tmp_path: Path) -> None:
     """A separate Zenoh router; channel, slave and master all connect to it as clients."""
-    from teleop.runner import free_port, wait_port
+    from teleop.live.supervisor import free_port, wait_port
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
