@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from channel.fates import ARRIVAL_COL, CAUSE_COL, CAUSES, DELAY_COL, DELIVERED, FATE_COLUMNS
 from channel.scheduler import ReleaseLoop
 from common.build import channel_rngs
 from common.config import ConfigError, to_dict, update_link
@@ -46,15 +47,10 @@ from common.runtime.stats import summary
 from common.runtime.tracefile import Checkpoint, IOThread, TraceWriter, read_trace, trace_path
 from common.runtime.zsession import open_session, publisher, zenoh_config
 from common.sim.metrics import delay_stats
-from teleop.soak.ledger import CAUSES
 
 _SEQ = struct.Struct("<Q")
 DIRECTIONS = ("m2s", "s2m")
 PROBE_ROUNDS = 3  # origin queries (0.3 s each) before a channel whose sides are up fixes a new origin
-# The fate traces' columns; ``cause`` is an index into CAUSES: DELIVERED, else the drop cause.
-FATE_COLUMNS = ("seq", "arrival_s", "delay_s", "cause", "corrupted")
-ARRIVAL_COL, DELAY_COL, CAUSE_COL = (FATE_COLUMNS.index(c) for c in ("arrival_s", "delay_s", "cause"))
-DELIVERED = CAUSES.index("delivered")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -389,20 +385,6 @@ def _changed(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> dict
         elif old.get(k) != v:
             out[f"{prefix}{k}"] = v
     return out
-
-
-def load_channel_trace(out: Path) -> dict[str, np.ndarray]:
-    """The channel's fates of delivered (original, not duplicate) packets as arrays, per
-    direction: ``<dir>_seq``, ``<dir>_arrival`` [s], ``<dir>_delay`` [s]. Every packet's
-    cause (an index into ``teleop.soak.ledger.CAUSES``) is in the raw trace, ``read_trace``."""
-    arrays: dict[str, np.ndarray] = {}
-    for d in DIRECTIONS:
-        f = read_trace(trace_path(out, "channel", d))
-        ok = np.asarray(f["cause"]) == DELIVERED
-        arrays[f"{d}_seq"] = np.asarray(f["seq"])[ok].astype(np.int64)
-        arrays[f"{d}_arrival"] = np.asarray(f["arrival_s"])[ok]
-        arrays[f"{d}_delay"] = np.asarray(f["delay_s"])[ok]
-    return arrays
 
 
 def main(argv: list[str] | None = None) -> int:

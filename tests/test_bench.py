@@ -42,9 +42,9 @@ def test_the_naive_baseline_is_the_same_computation() -> None:
     import numpy as np
 
     from benchmarks.naive import NaiveSide
+    from common.build import make_sides
     from common.config import Config
     from common.net.codec import StateMsg
-    from common.build import make_sides
 
     cfg = Config()
     for c in ("anfis-dob", "anfis", "dob", "rbf", "pid", "nominal"):

@@ -12,9 +12,8 @@ from scipy import stats
 from common.config import ConfigError, from_dict
 from common.net.codec import KIND_MASTER, CodecError, StateMsg, decode, encode
 from common.net.delays import ERF_ONE, DelayParams, draw_delay, standard_pareto
-from common.net.link import LinkParams
+from common.net.link import LinkModel, LinkParams
 from common.runtime.configfile import load, read_delay_trace
-from common.net.link import LinkModel
 from common.sim.simlink import SimLink
 
 N = 20_000

@@ -268,9 +268,9 @@ def test_one_step_call_is_the_two_call_path(case: str, controller: str) -> None:
     """``Side.step`` (the processes' one compiled call a tick, its packet written in place) against
     ``Side.control`` + ``advance`` + ``divergence`` with Python values: the same rows, packets and
     states, bit for bit, through a watchdog trip (nothing from the other side for 300 ticks) and back."""
+    from common.build import make_sides
     from common.net.codec import encode, fields
     from common.side.step import LOG_WIDTH, ROW_WIDTH
-    from common.build import make_sides
 
     cfg = from_dict(CASES[case])
     vmax, emax, dt, lag = cfg.sim.max_joint_speed, cfg.sim.max_task_error, cfg.sim.dt, 40

@@ -15,13 +15,12 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from channel.process import load_channel_trace
+from channel.fates import CAUSES, load_channel_trace
 from common.config import Config
 from common.runtime.sideloop import ARM_EVERY, load_side_trace
 from common.runtime.tracefile import read_trace, trace_path
 from common.sim.lockstep import simulate
 from common.sim.metrics import compute
-from teleop.soak.ledger import CAUSES
 from tests.test_sim import _read_scalars
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,7 +15,7 @@ import pytest
 
 from common.config import from_dict
 from common.coupling.scenario import DesiredPath, HumanForceParams, PathParams, human_force
-from common.coupling.select import INPUT, coupling_state, set_operator_input
+from common.coupling.select import INPUT, INPUT_LIVE, coupling_state, set_operator_input
 from common.runtime.sideloop import COLUMN, load_side_trace
 from master import opinput
 from master.opinput import EV_ABS, EV_REL, EV_SYN, EVENT, EvdevInput, ScriptInput, open_input
@@ -51,9 +51,9 @@ def test_the_input_slots_clip_and_a_bad_reading_is_not_live() -> None:
     set_operator_input(w, (3.0, -0.25))
     assert list(w[INPUT : INPUT + 3]) == [1.0, -0.25, 1.0]
     set_operator_input(w, (float("nan"), 0.0))
-    assert w[INPUT + 2] == 0.0
+    assert w[INPUT_LIVE] == 0.0
     set_operator_input(w, None)
-    assert w[INPUT + 2] == 0.0
+    assert w[INPUT_LIVE] == 0.0
 
 
 @pytest.fixture
@@ -187,8 +187,8 @@ def test_auto_with_an_unreadable_device_falls_back_to_the_model(monkeypatch, cap
 
 
 def test_a_hold_before_any_control_tick_computes_its_own_trig() -> None:
-    from common.model.plant import plant_step
     from common.build import make_side
+    from common.model.plant import plant_step
 
     cfg = from_dict({"master": {"q0": [0.0, 0.0], "dq0": [0.5, -0.3]}})
     side = make_side(cfg, "master", "pid", 0)

@@ -7,11 +7,11 @@ from dataclasses import replace
 
 import numpy as np
 
+from common.build import make_sides
 from common.config import Config, ConfigError, from_dict
 from common.control.safety import SafetyParams, Watchdog, limit
 from common.net.link import LinkParams
 from common.side.step import LOG_COLUMNS
-from common.build import make_sides
 from common.sim.lockstep import simulate
 from common.sim.metrics import compute
 

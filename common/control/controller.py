@@ -49,6 +49,7 @@ from common.control.impedance import (
     impedance_command,
 )
 from common.jit import kernel
+from common.layout import Layout
 from common.model.arm import Arm, ArmParams, ArmTerms, Mat2, Trig, Vec2, mat_times, terms_trig, transpose_times, trig
 
 CONTROLLERS = ("anfis-dob", "anfis", "dob", "rbf", "pid", "nominal")
@@ -128,7 +129,9 @@ class CtrlState(NamedTuple):
 
 # Layout of CtrlState.pid: the PID's ideal response (started at the first tick) and
 # integral, and the last task force f_ext [N] (held over a missed period).
-HAS_IDEAL, IDEAL_E, IDEAL_DE, INTEGRAL, LAST_F, PID_STATE = 0, 1, 3, 5, 7, 9
+PID = Layout(("has_ideal", 1), ("ideal_e", 2), ("ideal_de", 2), ("integral", 2), ("last_f", 2))
+HAS_IDEAL, IDEAL_E, IDEAL_DE, INTEGRAL, LAST_F = PID.at("has_ideal", "ideal_e", "ideal_de", "integral", "last_f")
+PID_STATE = PID.width
 
 
 def controller_params(

@@ -26,6 +26,7 @@ import numpy as np
 
 from common.control.discrete import METHODS, tf_discretize
 from common.jit import kernel
+from common.layout import Layout
 from common.model.arm import ArmTerms, Mat2, Vec2, transpose_times
 
 
@@ -98,14 +99,13 @@ def dob_params(params: DobParams, dt: float) -> DobK:
 
 
 # Layout of the observer's state vector (float64).
-Z = 0  # 4: the filters' (z1, z2), joint 1 then joint 2
-P_PREV = 4  # 2: momentum at the last estimate [kg m^2/s]
-HAS_PREV = 6  # 1.0 once an estimate was made
-S_PREV = 7  # 2: C^T dq - G at the last estimate [N m]
-U_APPLIED = 9  # 2: tau + J^T f_ext held over the period [N m]
-D_HAT = 11  # 2: the estimate [N m]
-PERIODS = 13  # control periods since the last estimate
-DOB_STATE = 14
+# The filters' (z1, z2), joint 1 then joint 2; the momentum at the last estimate [kg m^2/s];
+# 1.0 once an estimate was made; C^T dq - G at the last estimate [N m]; tau + J^T f_ext held
+# over the period [N m]; the estimate [N m]; control periods since the last estimate.
+DOB = Layout(("z", 4), ("p_prev", 2), ("has_prev", 1), ("s_prev", 2), ("u_applied", 2), ("d_hat", 2), ("periods", 1))
+Z, P_PREV, HAS_PREV, S_PREV, U_APPLIED, D_HAT, PERIODS = DOB.at(
+    "z", "p_prev", "has_prev", "s_prev", "u_applied", "d_hat", "periods")  # fmt: skip
+DOB_STATE = DOB.width
 
 
 def dob_state() -> np.ndarray:

@@ -30,6 +30,7 @@ from scipy.linalg import solve_continuous_lyapunov
 from common.checks import non_negative, positive
 from common.control.impedance import ImpedanceParams
 from common.jit import kernel
+from common.layout import Layout
 from common.model.arm import Vec2
 from common.model.polymath import exp
 
@@ -110,7 +111,8 @@ class BasisState(NamedTuple):
     s: np.ndarray
 
 
-N_RULES, SCALE, NORM = 0, 1, 2  # indices into BasisState.s
+BASIS = Layout(("n_rules", 1), ("scale", 1), ("norm", 1))  # BasisState.s: rules in use, scale, |W|_F
+N_RULES, SCALE, NORM = BASIS.at("n_rules", "scale", "norm")
 
 
 def basis_params(params: AdaptiveParams, imp: ImpedanceParams, dt: float, normalized: bool) -> BasisK:

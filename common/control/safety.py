@@ -22,6 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from common.jit import kernel
+from common.layout import Layout
 from common.model.arm import Vec2
 
 
@@ -63,8 +64,12 @@ class Safety(NamedTuple):
     hold_kd: Vec2
 
 
-# Layout of a watchdog's state vector (float64).
-TRIPPED, TRIPS, TRIPPED_TICKS, HAS_START, T_START, WATCHDOG_STATE = 0, 1, 2, 3, 4, 5
+# tripped (0/1), trips so far, ticks spent tripped, whether the start time is set, and that time [s].
+WATCHDOG_LAYOUT = Layout(("tripped", 1), ("trips", 1), ("tripped_ticks", 1), ("has_start", 1), ("t_start", 1))
+TRIPPED, TRIPS, TRIPPED_TICKS, HAS_START, T_START = WATCHDOG_LAYOUT.at(
+    "tripped", "trips", "tripped_ticks", "has_start", "t_start"
+)
+WATCHDOG_STATE = WATCHDOG_LAYOUT.width
 NO_EVENT, TRIPPED_EVENT, RECOVERED_EVENT = 0, 1, 2
 
 

@@ -17,8 +17,10 @@ from __future__ import annotations
 import numpy as np
 
 from common.jit import kernel
+from common.layout import Layout
 
-E_IN, E_OUT = 0, 1
+PORT = Layout(("e_in", 1), ("e_out", 1))  # a port's energies [J], from the offset ``i`` its caller gives
+E_IN, E_OUT = PORT.at("e_in", "e_out")
 
 
 @kernel

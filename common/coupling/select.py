@@ -72,9 +72,10 @@ import numpy as np
 
 from common.checks import non_negative
 from common.coupling.environment import wall_force
-from common.coupling.passivity import E_IN, E_OUT, account, damping_gain, excess
+from common.coupling.passivity import E_IN, E_OUT, PORT, account, damping_gain, excess
 from common.coupling.scenario import Human, HumanForceParams, Path, desired, human_force
 from common.jit import kernel
+from common.layout import Layout
 from common.model.arm import Vec2
 from common.net.codec import StateMsg
 
@@ -203,17 +204,19 @@ class Coupled(NamedTuple):
 # Layout of a side's coupling state (float64): the slave's integrated reference
 # x_sd [m] (wave, tdpa), then its port's energies (tdpa; common.coupling.passivity), then the
 # master's live operator input u (2) and whether it is live (1; ``set_operator_input``).
-REF_X, ENERGY, INPUT, COUPLING_STATE = 0, 2, 4, 7
+COUPLING_LAYOUT = Layout(("ref_x", 2), ("energy", PORT.width), ("input", 2), ("input_live", 1))
+REF_X, ENERGY, INPUT, INPUT_LIVE = COUPLING_LAYOUT.at("ref_x", "energy", "input", "input_live")
+COUPLING_STATE = COUPLING_LAYOUT.width
 
 
 def set_operator_input(w: np.ndarray, u: Vec2 | None) -> None:
     """Write the input device's reading ``u`` (2,) [-], clipped to [-1, 1], into the coupling
     state ``w``; None (or a non-finite reading) marks it not live: the model takes over."""
     if u is None or not (math.isfinite(u[0]) and math.isfinite(u[1])):
-        w[INPUT + 2] = 0.0
+        w[INPUT_LIVE] = 0.0
         return
     w[INPUT], w[INPUT + 1] = min(1.0, max(-1.0, u[0])), min(1.0, max(-1.0, u[1]))
-    w[INPUT + 2] = 1.0
+    w[INPUT_LIVE] = 1.0
 
 
 def coupling_state(x0: Vec2) -> np.ndarray:
@@ -290,7 +293,7 @@ def master_coupling(c: CouplingK, w: np.ndarray, t: float, has: bool, r: Remote,
     """The master's reference and forces at ``t`` [s]; ``q``, ``x``, ``dx``: its own
     joint position [rad], task position [m] and velocity [m/s]; ``w``: its coupling state."""
     xd, dxd, ddxd = desired(c.path, t)
-    f_h = human_force(c.human, c.path, t, x, dx, (w[INPUT], w[INPUT + 1]), w[INPUT + 2] != 0.0)
+    f_h = human_force(c.human, c.path, t, x, dx, (w[INPUT], w[INPUT + 1]), w[INPUT_LIVE] != 0.0)
     z = r.dx
     wave = (0.0, 0.0)
     q_ref = r.q if has else q

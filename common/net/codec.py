@@ -4,7 +4,7 @@ Little-endian, 172 bytes::
 
     offset size  field
     0      2     magic  b"TW"
-    2      1     version (1)
+    2      1     version (3)
     3      1     kind (1 = master state, 2 = slave state)
     4      4     run tag: CRC-32 of the run id (u32)
     8      8     sequence number (u64, starts at 0, +1 per tick)
@@ -33,6 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from common.layout import Layout
 from common.model.arm import Vec2
 
 MAGIC = b"TW"
@@ -41,15 +42,21 @@ KIND_MASTER = 1
 KIND_SLAVE = 2
 KINDS = (KIND_MASTER, KIND_SLAVE)
 
-_BODY = struct.Struct("<2sBBIQd18d")
+# The packet's fields as the sides read and write them: float64 from FIELDS_AT on, in this order.
+FIELDS = Layout(("t", 1), ("q", 2), ("dq", 2), ("x", 2), ("dx", 2), ("ddx", 2), ("f_meas", 2), ("f_est", 2),
+                ("wave", 2), ("energy", 2))  # fmt: skip
+N_FIELDS = FIELDS.width
+F_T, F_Q, F_DQ, F_X, F_DX, F_DDX, F_F_MEAS, F_F_EST, F_WAVE, F_ENERGY = FIELDS.at(
+    "t", "q", "dq", "x", "dx", "ddx", "f_meas", "f_est", "wave", "energy")  # fmt: skip
+_BODY = struct.Struct(f"<2sBBIQ{N_FIELDS}d")
 _CRC = struct.Struct("<I")
 SIZE = _BODY.size + _CRC.size
 _TOP = struct.Struct("<2sBBI")  # magic, version, kind, run tag
 _SEQ = struct.Struct("<Q")
 SEQ_AT = 8
-FIELDS_AT = 16  # the send time and the 18 values, as float64 from here
-N_FIELDS = 19
+FIELDS_AT = 16  # the fields, as float64 from here
 _FIELDS = struct.Struct(f"<{N_FIELDS}d")
+_PAIRS = tuple(name for name, _ in FIELDS.fields[1:])  # the fields after the send time: (2,) each
 # The sides read and write the fields in place as native float64 (``fields``, ``Packet``).
 _NATIVE_OK = sys.byteorder == "little"
 
@@ -122,7 +129,7 @@ class Packet:
 def encode(m: StateMsg) -> bytes:
     """Serialize ``m``; raises CodecError on values that cannot be sent."""
     buf = blank(m.kind, m.run_tag)
-    _FIELDS.pack_into(buf, FIELDS_AT, m.t, *m.q, *m.dq, *m.x, *m.dx, *m.ddx, *m.f_meas, *m.f_est, *m.wave, *m.energy)
+    _FIELDS.pack_into(buf, FIELDS_AT, m.t, *(v for name in _PAIRS for v in getattr(m, name)))
     seal(buf, m.seq)
     return bytes(buf)
 
@@ -181,9 +188,6 @@ def decode(data: bytes) -> StateMsg:
     """Parse and check a packet; raise CodecError(reason) on anything wrong."""
     check_header(data)
     checked_fields(data)
-    f = _BODY.unpack_from(data)
-    v = f[6:]
-    return StateMsg(
-        f[2], f[4], f[5], (v[0], v[1]), (v[2], v[3]), (v[4], v[5]), (v[6], v[7]),
-        (v[8], v[9]), (v[10], v[11]), (v[12], v[13]), f[3], (v[14], v[15]), (v[16], v[17]),
-    )  # fmt: skip
+    _, _, kind, tag, seq, *f = _BODY.unpack_from(data)
+    pairs = {name: (f[FIELDS[name]], f[FIELDS[name] + 1]) for name in _PAIRS}
+    return StateMsg(kind, seq, f[F_T], run_tag=tag, **pairs)

@@ -25,7 +25,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import lru_cache, partial
 from types import ModuleType
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -45,15 +45,11 @@ def special() -> ModuleType:
     return sp
 
 
-DELAY_MODELS = ("normal", "constant", "uniform", "truncnormal", "pareto", "paretonormal", "ou", "trace")
-DelayModel = Literal["normal", "constant", "uniform", "truncnormal", "pareto", "paretonormal", "ou", "trace"]
-
-
 @dataclass(frozen=True)
 class DelayParams:
     """Per-packet delay model; every time in seconds."""
 
-    model: DelayModel = "normal"
+    model: str = "normal"  # a law of LAWS, or one of STATEFUL
     mean: float = 0.1
     std: float = 0.01
     low: float = 0.0
@@ -67,7 +63,7 @@ class DelayParams:
 
     def __post_init__(self) -> None:
         if self.model not in DELAY_MODELS:
-            raise ValueError(f"model: must be one of {', '.join(DELAY_MODELS)}, got {self.model!r}")
+            raise ValueError(f"model: must be one of {', '.join(map(repr, DELAY_MODELS))}, got {self.model!r}")
         if not (math.isfinite(self.mean) and self.mean >= 0.0):
             raise ValueError(f"mean: must be a finite delay >= 0 s, got {self.mean!r}")
         if not (math.isfinite(self.std) and self.std >= 0.0):
@@ -170,28 +166,95 @@ def standard_pareto(u: float, shape: float) -> float:
     return (x - mean) / sd
 
 
-def draw_delay(p: DelayParams, rng: np.random.Generator) -> float:
-    """One independent delay [s] of the memoryless laws (no correlation, no OU, no trace)."""
-    if p.model == "normal":
-        return abs(float(rng.normal(p.mean, p.std))) if p.std > 0.0 else p.mean
-    if p.model == "constant":
-        return p.mean
-    if p.model == "uniform":
-        return float(rng.uniform(p.low, p.high))
-    if p.model == "truncnormal":
-        # by inverting the CDF between the bounds: no rejection loop
-        sp = special()
-        lo = sp.ndtr((p.low - p.mean) / p.std)
-        hi = sp.ndtr((p.high - p.mean) / p.std)
-        u = lo + (hi - lo) * float(rng.random())
-        return min(p.high, max(p.low, p.mean + p.std * float(sp.ndtri(u))))
-    if p.model == "pareto":
-        return max(0.0, p.mean + p.std * standard_pareto(float(rng.random()), p.pareto_shape))
-    if p.model == "paretonormal":
-        z = 0.25 * float(rng.standard_normal()) + 0.75 * standard_pareto(float(rng.random()), p.pareto_shape)
-        return max(0.0, p.mean + p.std * z / math.sqrt(0.25**2 + 0.75**2))
-    raise ValueError(f"{p.model} delays have state; use common.net.link.LinkModel")
+# ---------------------------------------------------------------- the laws
+# A memoryless law is two functions of its parameters: ``sample(p, rng, n)`` draws n independent
+# delays [s] (one float for n = None), and ``quantile(p, u)`` is the delay at the uniforms ``u``
+# (its inverse cdf, on as many uniforms as it takes), which netem-style correlation feeds with
+# smoothed uniforms (``common.net.link.LinkModel``). The live channel and the offline plan call
+# them: one definition of each law.
 
+
+class Law(NamedTuple):
+    """A memoryless delay law. ``vectorizes``: ``sample(p, rng, n)`` is, bit for bit, the n delays
+    of n calls ``sample(p, rng, None)`` (one generator call a delay), so a whole run's delays may
+    be drawn at once (``common.sim.linkplan``)."""
+
+    sample: Callable[[DelayParams, np.random.Generator, int | None], Any]
+    quantile: Callable[[DelayParams, tuple[float, ...]], float]
+    uniforms: int = 1
+    vectorizes: bool = False
+
+
+def _const(v: float, n: int | None) -> Any:
+    return v if n is None else np.full(n, v)
+
+
+def _by_quantile(p: DelayParams, rng: np.random.Generator, n: int | None) -> float:
+    """One delay by inverting the cdf at a fresh uniform (the laws of one uniform a draw)."""
+    if n is not None:
+        raise ValueError(f"{p.model} delays are drawn one at a time")
+    return LAWS[p.model].quantile(p, (float(rng.random()),))
+
+
+def _normal_sample(p: DelayParams, rng: np.random.Generator, n: int | None) -> Any:
+    """|N(mean, std)|: the paper's law."""
+    return np.abs(rng.normal(p.mean, p.std, n)) if p.std > 0.0 else _const(p.mean, n)
+
+
+def _normal_quantile(p: DelayParams, u: tuple[float, ...]) -> float:
+    return abs(p.mean + p.std * float(special().ndtri(u[0])))
+
+
+def _truncnormal_quantile(p: DelayParams, u: tuple[float, ...]) -> float:
+    """N(mean, std) on [low, high], by inverting the cdf between the bounds: no rejection loop."""
+    sp = special()
+    lo, hi = sp.ndtr((p.low - p.mean) / p.std), sp.ndtr((p.high - p.mean) / p.std)
+    return min(p.high, max(p.low, p.mean + p.std * float(sp.ndtri(lo + (hi - lo) * u[0]))))
+
+
+def _pareto_quantile(p: DelayParams, u: tuple[float, ...]) -> float:
+    return max(0.0, p.mean + p.std * standard_pareto(u[0], p.pareto_shape))
+
+
+PARETONORMAL_SCALE = math.sqrt(0.25**2 + 0.75**2)  # 0.25 N + 0.75 P has this std
+
+
+def _paretonormal_sample(p: DelayParams, rng: np.random.Generator, n: int | None) -> float:
+    """mean + std * (0.25 N + 0.75 P) / PARETONORMAL_SCALE, clipped at 0, as netem's tables mix them."""
+    if n is not None:
+        raise ValueError("paretonormal delays are drawn one at a time")
+    z = 0.25 * float(rng.standard_normal()) + 0.75 * standard_pareto(float(rng.random()), p.pareto_shape)
+    return max(0.0, p.mean + p.std * z / PARETONORMAL_SCALE)
+
+
+def _paretonormal_quantile(p: DelayParams, u: tuple[float, ...]) -> float:
+    z = 0.25 * float(special().ndtri(u[0])) + 0.75 * standard_pareto(u[1], p.pareto_shape)
+    return max(0.0, p.mean + p.std * z / PARETONORMAL_SCALE)
+
+
+LAWS: dict[str, Law] = {
+    "normal": Law(_normal_sample, _normal_quantile, vectorizes=True),
+    "constant": Law(lambda p, rng, n: _const(p.mean, n), lambda p, u: p.mean, vectorizes=True),
+    "uniform": Law(lambda p, rng, n: rng.uniform(p.low, p.high, n), lambda p, u: p.low + (p.high - p.low) * u[0],
+                   vectorizes=True),
+    "truncnormal": Law(_by_quantile, _truncnormal_quantile),
+    "pareto": Law(_by_quantile, _pareto_quantile),
+    "paretonormal": Law(_paretonormal_sample, _paretonormal_quantile, uniforms=2),
+}  # fmt: skip
+# Laws with a state of their own, which ``common.net.link.LinkModel`` keeps: a smooth delay
+# process, and recorded delays replayed.
+STATEFUL = ("ou", "trace")
+
+
+def draw_delay(p: DelayParams, rng: np.random.Generator) -> float:
+    """One independent delay [s] of a memoryless law (no correlation, no OU, no trace)."""
+    law = LAWS.get(p.model)
+    if law is None:
+        raise ValueError(f"{p.model} delays have state; use common.net.link.LinkModel")
+    return float(law.sample(p, rng, None))
+
+
+DELAY_MODELS = (*LAWS, *STATEFUL)
 
 Traces = Mapping[str, np.ndarray]
 """The recorded delays [s] of each direction (``"m2s"``, ``"s2m"``) whose law is ``trace``:

@@ -35,7 +35,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from common.net.delays import DelayParams, draw_delay, special, standard_pareto
+from common.net.delays import LAWS, DelayParams, draw_delay
 
 LOSS_MODELS = ("bernoulli", "gilbert_elliott")
 
@@ -109,7 +109,7 @@ class LinkModel:
         self.trace = trace
         if params.delay.model == "trace" and (trace is None or len(trace) == 0):
             raise ValueError("trace: the trace delay model needs a non-empty array of delays")
-        self._u_last = [0.5, 0.5]  # correlated uniforms of the delay law (two streams for paretonormal)
+        self._u_last = [0.5] * max(law.uniforms for law in LAWS.values())  # a law's correlated uniforms
         self._ge_bad = False
         self._ou: float | None = None
         self._ou_v = 0.0
@@ -143,21 +143,8 @@ class LinkModel:
             return max(0.0, d)
         if p.correlation == 0.0:
             return draw_delay(p, rng)
-        u = self._uniform(rng, 0)
-        if p.model == "normal":
-            return abs(p.mean + p.std * float(special().ndtri(u)))
-        if p.model == "constant":
-            return p.mean
-        if p.model == "uniform":
-            return p.low + (p.high - p.low) * u
-        if p.model == "truncnormal":
-            sp = special()
-            lo, hi = sp.ndtr((p.low - p.mean) / p.std), sp.ndtr((p.high - p.mean) / p.std)
-            return min(p.high, max(p.low, p.mean + p.std * float(sp.ndtri(lo + (hi - lo) * u))))
-        if p.model == "pareto":
-            return max(0.0, p.mean + p.std * standard_pareto(u, p.pareto_shape))
-        z = 0.25 * float(special().ndtri(u)) + 0.75 * standard_pareto(self._uniform(rng, 1), p.pareto_shape)
-        return max(0.0, p.mean + p.std * z / math.sqrt(0.25**2 + 0.75**2))
+        law = LAWS[p.model]
+        return law.quantile(p, tuple(self._uniform(rng, i) for i in range(law.uniforms)))
 
     def _ou_delay(self, now: float, rng: np.random.Generator) -> float:
         """A smooth Gauss-Markov delay: critically damped 2nd-order, T'' = -(T - mean)/tau^2 - 2 T'/tau + w.

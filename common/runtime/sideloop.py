@@ -46,7 +46,7 @@ from common.runtime.stats import summary
 from common.runtime.tracefile import Checkpoint, IOThread, TraceWriter, read_trace, trace_path
 from common.runtime.zsession import open_session, publisher, zenoh_config
 from common.side.handle import prime
-from common.side.step import LOG_COLUMNS, ROW_WIDTH, Role, divergence_reason
+from common.side.step import LOG, ROW, ROW_WIDTH, Role, divergence_reason
 
 LINGER_S = 0.25  # after the last tick, keep receiving this long [s]
 ARM_EVERY = 33  # ticks between arm drawings (~30 Hz at 1 kHz)
@@ -316,25 +316,13 @@ class SideProcess:
         save_stats(self.args.out / f"{self.role}.json", self.results, self.log)
 
 
-def _row_columns() -> dict[str, int]:
-    """Where each value starts in a ``Side.step`` row: LOG_COLUMNS, then xd (2), dxd (2)."""
-    out, i = {}, 0
-    for name, w in (*LOG_COLUMNS, ("xd", 2), ("dxd", 2)):
-        out[name] = i
-        i += w
-    return out
-
-
-COLUMN = _row_columns()
+COLUMN = ROW.offsets  # where each value starts in a ``Side.step`` row: the log, then xd (2), dxd (2)
 RECORD_COLUMN = {name: 1 + i for name, i in COLUMN.items()}  # within a trace record: after k
 
 
 def tick_columns() -> list[str]:
-    """Columns of ``<role>.ticks.trace``: k, LOG_COLUMNS (``q.0``, ``q.1``, ...), x_d, dx_d, timing [us]."""
-    cols = ["k"]
-    for name, w in LOG_COLUMNS:
-        cols += [name] if w == 1 else [f"{name}.{i}" for i in range(w)]
-    return [*cols, "xd.0", "xd.1", "dxd.0", "dxd.1", "lateness_us", "work_us"]
+    """Columns of ``<role>.ticks.trace``: k, the row's (``q.0``, ``q.1``, ..., ``xd.0``, ...), timing [us]."""
+    return ["k", *ROW.columns(), "lateness_us", "work_us"]
 
 
 def load_side_trace(out: Path, role: str) -> dict[str, np.ndarray]:
@@ -343,7 +331,7 @@ def load_side_trace(out: Path, role: str) -> dict[str, np.ndarray]:
     t = read_trace(trace_path(out, role, "ticks"))
     cols = tick_columns()
     a = np.column_stack([t[c] for c in cols]) if len(t["k"]) else np.empty((0, len(cols)))
-    width = sum(w for _, w in LOG_COLUMNS)
+    width = LOG.width
     rx = read_trace(trace_path(out, role, "rx"))
     return {
         "k": a[:, 0].astype(np.int64),

@@ -54,6 +54,7 @@ from common.coupling.select import (
     slave_coupling,
 )
 from common.jit import kernel
+from common.layout import Layout, get2, put2
 from common.model.arm import (
     ArmParams,
     Mat2,
@@ -75,26 +76,27 @@ from common.model.plant import (
     plant_step_lanes,
     plant_step_trig,
 )
+from common.net.codec import F_DDX, F_DQ, F_DX, F_ENERGY, F_F_EST, F_F_MEAS, F_Q, F_T, F_WAVE, F_X
 
 Role = Literal["master", "slave"]
 
-# Per-side log columns: (name, width). Units in the README's trace table. The metrics'
-# columns first: all that ``common.sim.metrics`` and the divergence test read (a sweep keeps
-# only these: ``simulate_lanes(trace=False)``), then the rest of the trace.
-METRIC_COLUMNS: tuple[tuple[str, int], ...] = (
-    ("x", 2), ("dx", 2), ("tau", 2), ("f_ext", 2), ("f_meas", 2), ("f_coupling", 2), ("d_hat", 2), ("d_true", 2),
-    ("w_norm", 1),
-)  # fmt: skip
-TRACE_COLUMNS: tuple[tuple[str, int], ...] = (
-    ("q", 2), ("dq", 2), ("ddx", 2), ("d_ext", 2), ("f_comp", 2), ("remote_age", 1), ("safe", 1), ("limited", 1),
-    ("wave", 2), ("energy", 2), ("pc", 1),
-)  # fmt: skip
-LOG_COLUMNS = METRIC_COLUMNS + TRACE_COLUMNS
-METRIC_WIDTH = sum(w for _, w in METRIC_COLUMNS)
-LOG_WIDTH = sum(w for _, w in LOG_COLUMNS)
-TRACE_WIDTH = LOG_WIDTH - METRIC_WIDTH
-assert (METRIC_WIDTH, TRACE_WIDTH) == (17, 18), "side_control writes the columns by position"
-ROW_WIDTH = LOG_WIDTH + 4  # what ``side_step`` writes a tick: LOG_COLUMNS, then x_d (2) [m], dx_d (2) [m/s]
+# A side's log row (units in docs/processes.md): the metrics' columns first, all that
+# ``common.sim.metrics`` and the divergence test read (a sweep keeps only these:
+# ``simulate_lanes(trace=False)``), then the rest of the trace. ``f_ext`` is the force the
+# side's law and DOB know (the one acting on the arm, or nothing on a sensorless slave).
+METRIC = Layout(("x", 2), ("dx", 2), ("tau", 2), ("f_ext", 2), ("f_meas", 2), ("f_coupling", 2), ("d_hat", 2),
+                ("d_true", 2), ("w_norm", 1))  # fmt: skip
+TRACE = Layout(("q", 2), ("dq", 2), ("ddx", 2), ("d_ext", 2), ("f_comp", 2), ("remote_age", 1), ("safe", 1),
+               ("limited", 1), ("wave", 2), ("energy", 2), ("pc", 1))  # fmt: skip
+LOG = METRIC + TRACE
+ROW = LOG + Layout(("xd", 2), ("dxd", 2))  # what ``side_step`` writes a tick: the log, then x_d [m], dx_d [m/s]
+METRIC_COLUMNS, TRACE_COLUMNS, LOG_COLUMNS = METRIC.fields, TRACE.fields, LOG.fields
+METRIC_WIDTH, TRACE_WIDTH, LOG_WIDTH, ROW_WIDTH = METRIC.width, TRACE.width, LOG.width, ROW.width
+L_X, L_DX, L_TAU, L_F_EXT, L_F_MEAS, L_F_COUPLING, L_D_HAT, L_D_TRUE, L_W_NORM = METRIC.at(
+    "x", "dx", "tau", "f_ext", "f_meas", "f_coupling", "d_hat", "d_true", "w_norm")  # fmt: skip
+T_Q, T_DQ, T_DDX, T_D_EXT, T_F_COMP, T_REMOTE_AGE, T_SAFE, T_LIMITED, T_WAVE, T_ENERGY, T_PC = TRACE.at(
+    "q", "dq", "ddx", "d_ext", "f_comp", "remote_age", "safe", "limited", "wave", "energy", "pc")  # fmt: skip
+R_XD, R_DXD = ROW.at("xd", "dxd")
 
 
 @dataclass(frozen=True)
@@ -129,13 +131,16 @@ class SideState(NamedTuple):
     ctrl: CtrlState
 
 
-# Layout of SideState.s: plant state y = (q, dq), the time of the last control
-# tick [s], the generalized force held over the period [N m], the hold position
-# of the safe state [rad], saturation counters, then the watchdog's state.
-Y, T, U, Q_HOLD, DQ_LIMITED, TAU_CLIPPED, WATCHDOG = 0, 4, 5, 7, 9, 10, 11
-COUPLING = WATCHDOG + WATCHDOG_STATE  # the coupling's own state (common.coupling.select)
-TRIG = COUPLING + COUPLING_STATE  # trig(q) of the last control tick (4), and that q (2), for the advance
-SIDE_STATE = TRIG + 6
+# SideState.s: the plant state y = (q, dq) [rad, rad/s], the time of the last control tick
+# [s], the generalized force held over the period [N m], the hold position of the safe state
+# [rad], saturation counters, the watchdog's and the coupling's own state
+# (``common.control.safety``, ``common.coupling.select``), and trig(q) of the last control
+# tick with that q [rad], for the advance.
+STATE = Layout(("y", 4), ("t", 1), ("u", 2), ("q_hold", 2), ("dq_limited", 1), ("tau_clipped", 1),
+               ("watchdog", WATCHDOG_STATE), ("coupling", COUPLING_STATE), ("trig", 4), ("trig_q", 2))  # fmt: skip
+Y, T, U, Q_HOLD, DQ_LIMITED, TAU_CLIPPED, WATCHDOG, COUPLING, TRIG, TRIG_Q = STATE.at(
+    "y", "t", "u", "q_hold", "dq_limited", "tau_clipped", "watchdog", "coupling", "trig", "trig_q")  # fmt: skip
+SIDE_STATE = STATE.width
 
 
 @kernel(inline=True)
@@ -179,7 +184,7 @@ def side_params(
     s[Y : Y + 2], s[Y + 2 : Y + 4] = params.q0, params.dq0
     s[Q_HOLD : Q_HOLD + 2] = params.q0
     s[COUPLING : COUPLING + COUPLING_STATE] = coupling_state(forward_kinematics(params.arm.k, params.q0))
-    s[TRIG + 4] = s[TRIG + 5] = math.nan  # no control tick yet: an advance computes its own trig
+    s[TRIG_Q] = s[TRIG_Q + 1] = math.nan  # no control tick yet: an advance computes its own trig
     return k, SideState(s, cs)
 
 
@@ -209,7 +214,7 @@ def side_control(
     pk = k.plant
     sc = trig(q)
     s[TRIG], s[TRIG + 1], s[TRIG + 2], s[TRIG + 3] = sc
-    s[TRIG + 4], s[TRIG + 5] = q
+    s[TRIG_Q], s[TRIG_Q + 1] = q
     true = terms_trig(pk.dyn, q, dq, sc)  # what the sensors see, from the true plant
     if k.master:
         c = master_coupling(k.coupling, s[COUPLING : COUPLING + COUPLING_STATE], t, has_remote, r, q, true.x, true.dx)
@@ -242,19 +247,26 @@ def side_control(
     )
     f_est = _solve_transposed(j, out.d_hat)
     d_ext = disturbance(pk, t)
-    row = (x, dx, tau, f_known, f_meas, f_coupling, out.d_hat, d_true)
-    for i in range(8):
-        log[2 * i], log[2 * i + 1] = row[i]
-    log[16] = out.w_norm
-    row = (q, dq, ddx, d_ext, out.f_comp)
-    for i in range(5):
-        trace[2 * i], trace[2 * i + 1] = row[i]
-    trace[10] = t - r_t if has_remote else math.nan
-    trace[11] = 1.0 if safe else 0.0
-    trace[12] = float(n_dq + n_tau)
-    trace[13], trace[14] = c.wave
-    trace[15], trace[16] = c.energy
-    trace[17] = c.pc
+    put2(log, L_X, x)
+    put2(log, L_DX, dx)
+    put2(log, L_TAU, tau)
+    put2(log, L_F_EXT, f_known)
+    put2(log, L_F_MEAS, f_meas)
+    put2(log, L_F_COUPLING, f_coupling)
+    put2(log, L_D_HAT, out.d_hat)
+    put2(log, L_D_TRUE, d_true)
+    log[L_W_NORM] = out.w_norm
+    put2(trace, T_Q, q)
+    put2(trace, T_DQ, dq)
+    put2(trace, T_DDX, ddx)
+    put2(trace, T_D_EXT, d_ext)
+    put2(trace, T_F_COMP, out.f_comp)
+    trace[T_REMOTE_AGE] = t - r_t if has_remote else math.nan
+    trace[T_SAFE] = 1.0 if safe else 0.0
+    trace[T_LIMITED] = float(n_dq + n_tau)
+    put2(trace, T_WAVE, c.wave)
+    put2(trace, T_ENERGY, c.energy)
+    trace[T_PC] = c.pc
     return TickOut(event, q, dq, x, dx, ddx, f_meas, f_est, xd, dxd, c.wave, c.energy)
 
 
@@ -263,7 +275,7 @@ def side_advance(k: SideK, st: SideState) -> None:
     """Integrate the plant over one period with the last tick's inputs held."""
     s = st.s
     y = (s[Y], s[Y + 1], s[Y + 2], s[Y + 3])
-    if s[TRIG + 4] == y[0] and s[TRIG + 5] == y[1]:  # the control tick's trig is this state's
+    if s[TRIG_Q] == y[0] and s[TRIG_Q + 1] == y[1]:  # the control tick's trig is this state's
         sc = (s[TRIG], s[TRIG + 1], s[TRIG + 2], s[TRIG + 3])
     else:  # a missed period: the plant moved on since
         sc = trig((y[0], y[1]))
@@ -300,18 +312,24 @@ def side_hold(k: SideK, st: SideState) -> None:
 def remote_fields(f: np.ndarray) -> Remote:
     """The coupling's view of a packet's fields (N_FIELDS,): send time [s], then q, dq, x,
     dx, ddx, f_meas, f_est, wave, energy (``common.net.codec``)."""
-    return Remote((f[1], f[2]), (f[5], f[6]), (f[7], f[8]), (f[9], f[10]), (f[11], f[12]), (f[13], f[14]),
-                  (f[15], f[16]), (f[17], f[18]))  # fmt: skip
+    return Remote(get2(f, F_Q), get2(f, F_X), get2(f, F_DX), get2(f, F_DDX), get2(f, F_F_MEAS), get2(f, F_F_EST),
+                  get2(f, F_WAVE), get2(f, F_ENERGY))  # fmt: skip
 
 
 @kernel(inline=True)
 def write_fields(f: np.ndarray, t: float, o: TickOut) -> None:
     """A packet's fields (N_FIELDS,) of the state ``o`` sent at ``t`` [s]: the inverse of
     ``remote_fields`` (which reads the fields the couplings use)."""
-    f[0] = t
-    sent = (o.q, o.dq, o.x, o.dx, o.ddx, o.f_meas, o.f_est, o.wave, o.energy)
-    for i in range(9):
-        f[1 + 2 * i], f[2 + 2 * i] = sent[i]
+    f[F_T] = t
+    put2(f, F_Q, o.q)
+    put2(f, F_DQ, o.dq)
+    put2(f, F_X, o.x)
+    put2(f, F_DX, o.dx)
+    put2(f, F_DDX, o.ddx)
+    put2(f, F_F_MEAS, o.f_meas)
+    put2(f, F_F_EST, o.f_est)
+    put2(f, F_WAVE, o.wave)
+    put2(f, F_ENERGY, o.energy)
 
 
 @kernel
@@ -326,8 +344,9 @@ def side_step(
     Returns (watchdog event, divergence code)."""
     r = remote_fields(f) if has_remote else no_remote()
     log, trace = log_views(row)
-    o = side_control(k, st, t, has_remote, r, f[0] if has_remote else 0.0, arrived, log, trace)
-    row[LOG_WIDTH], row[LOG_WIDTH + 1], row[LOG_WIDTH + 2], row[LOG_WIDTH + 3] = o.xd[0], o.xd[1], o.dxd[0], o.dxd[1]
+    o = side_control(k, st, t, has_remote, r, f[F_T] if has_remote else 0.0, arrived, log, trace)
+    put2(row, R_XD, o.xd)
+    put2(row, R_DXD, o.dxd)
     write_fields(tx, t, o)
     side_advance(k, st)
     return o.event, divergence_code(st.s[Y : Y + 4], o.x, o.xd, max_joint_speed, max_task_error)

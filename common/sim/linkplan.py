@@ -24,6 +24,7 @@ import numpy as np
 
 from common.jit import kernel, python_mode
 from common.net.codec import SIZE
+from common.net.delays import LAWS
 from common.net.link import LinkModel, LinkParams
 
 DROP_CAUSES = ("loss", "queue_full")  # Plan.dropped codes 1, 2
@@ -44,19 +45,13 @@ class Plan(NamedTuple):
 
 
 def _vectorizable(p: LinkParams) -> bool:
+    """Whether a run's fates over ``p`` are one vectorized draw of its law: a law that
+    vectorizes, uncorrelated, and nothing else that draws (loss, duplicates, corruption) or
+    serializes (a rate)."""
     d = p.delay
-    memoryless = d.model in ("normal", "constant", "uniform") and d.correlation == 0.0
+    memoryless = d.model in LAWS and LAWS[d.model].vectorizes and d.correlation == 0.0
     clean = p.loss_model == "bernoulli" and p.loss == 0.0 and p.duplicate == 0.0 and p.corrupt == 0.0
     return memoryless and clean and p.rate == 0.0
-
-
-def _vector_delays(p: LinkParams, rng: np.random.Generator, n: int) -> np.ndarray:
-    d = p.delay
-    if d.model == "normal":
-        return np.abs(rng.normal(d.mean, d.std, size=n)) if d.std > 0.0 else np.full(n, d.mean)
-    if d.model == "uniform":
-        return rng.uniform(d.low, d.high, size=n)
-    return np.full(n, d.mean)
 
 
 def plan(p: LinkParams, rng: np.random.Generator, n: int, dt: float, trace: np.ndarray | None = None) -> Plan:
@@ -64,7 +59,7 @@ def plan(p: LinkParams, rng: np.random.Generator, n: int, dt: float, trace: np.n
     now = np.arange(n) * dt
     if _vectorizable(p):
         start = rng.bit_generator.state  # put back below if the per-packet path must draw instead
-        due = now + _vector_delays(p, rng, n)
+        due = now + LAWS[p.delay.model].sample(p.delay, rng, n)
         if p.order == "fifo":
             due = np.maximum.accumulate(due)
         # At most (max delay / dt) + 1 packets are ever in flight: below the limit, none is refused.

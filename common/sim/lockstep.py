@@ -26,15 +26,30 @@ from common.control.controller import CtrlState
 from common.control.fuzzy import BasisState
 from common.coupling.select import Remote, no_remote
 from common.jit import kernel
-from common.net.codec import N_FIELDS, run_tag
+from common.layout import Layout
+from common.net.codec import F_T, FIELDS, N_FIELDS, run_tag
 from common.net.delays import Traces, trace_of
 from common.net.link import LinkParams
-from common.net.receiver import MAX_AGE_S
+from common.net.receiver import (
+    ARRIVAL,
+    HAS_LATEST,
+    MAX_AGE_S,
+    MAX_AHEAD_S,
+    NEWER,
+    NON_FINITE,
+    RECEIVED,
+    REJECT,
+    REJECTED,
+    RX,
+    rx_stats,
+    sift,
+    take,
+)
 from common.side.step import (
     LOG_WIDTH,
-    METRIC_COLUMNS,
+    METRIC,
     METRIC_WIDTH,
-    TRACE_COLUMNS,
+    TRACE,
     TRACE_WIDTH,
     SideK,
     SideState,
@@ -63,21 +78,15 @@ def split_columns(
         rows, trace = rows[:, :METRIC_WIDTH], rows[:, METRIC_WIDTH:]
     elif rows.shape[1] != METRIC_WIDTH:
         raise ValueError(f"split_columns: {rows.shape[1]} columns, not {LOG_WIDTH} or {METRIC_WIDTH}")
-    out = _named(rows, METRIC_COLUMNS)
+    out = METRIC.views(rows)
     if trace is not None:
-        out.update(_named(trace, TRACE_COLUMNS))
+        out.update(TRACE.views(trace))
     if ref is not None:
-        out["xd"], out["dxd"] = ref[:, :2], ref[:, 2:4]
+        out.update(REF.views(ref))
     return out
 
 
-def _named(rows: np.ndarray, columns: tuple[tuple[str, int], ...]) -> dict[str, np.ndarray]:
-    out: dict[str, np.ndarray] = {}
-    i = 0
-    for name, w in columns:
-        out[name] = rows[:, i] if w == 1 else rows[:, i : i + w]
-        i += w
-    return out
+REF = Layout(("xd", 2), ("dxd", 2))  # a side's own reference, as ``split_columns`` takes it
 
 
 @dataclass
@@ -148,16 +157,21 @@ KEEP_TICKS = 200_000  # the longest run whose plans and delay statistics are kep
 _kept_plans = lru_cache(maxsize=LANES)(_channel_plans)
 
 
-# Each sent state as the receiver sees it: the packet's fields (``common.net.codec``: send time,
-# then the 18 values, written by ``write_fields``) and whether every one is finite.
-H_T, H_FINITE, HISTORY = 0, N_FIELDS, N_FIELDS + 1
-# The receivers' counters in the compiled loop, their rejection reasons, and a copy of the
-# newest accepted state (HISTORY values from NEWEST: the ring of sent states may reuse its row).
-RECEIVED, ACCEPTED, HAS_LATEST, LATEST, ARRIVAL, REJECTED = 0, 1, 2, 3, 4, 5
-REJECTS = (*CORRUPT_REASONS, "non_finite", "stale", "duplicate")
-NON_FINITE, STALE, DUPLICATE = 3, 4, 5
-NEWEST = REJECTED + len(REJECTS)
-RX_STATE = NEWEST + HISTORY
+# Each sent state as the receiver sees it: the packet's fields (``common.net.codec.FIELDS``,
+# written by ``write_fields``) and whether every one is finite.
+SENT = FIELDS + Layout(("finite", 1))
+H_FINITE, HISTORY = SENT["finite"], SENT.width
+# A receiver in the compiled loop: the policy's state (``common.net.receiver.RX``) and a copy
+# of the newest accepted state (the ring of sent states may reuse its row).
+LOOP_RX = RX + Layout(("newest", HISTORY))
+NEWEST, RX_STATE = LOOP_RX["newest"], LOOP_RX.width
+CORRUPTED = tuple(REJECT[r] for r in CORRUPT_REASONS)
+# Each tick's references of both sides (the master's, then the slave's x_d [m], dx_d [m/s]), and
+# how each run ended: ticks run, divergence code, which side (0 = master, 1 = slave).
+REFS = Layout(("master_xd", 2), ("master_dxd", 2), ("slave_xd", 2), ("slave_dxd", 2))
+M_XD, M_DXD, S_XD, S_DXD = REFS.at("master_xd", "master_dxd", "slave_xd", "slave_dxd")
+END = Layout(("ticks", 1), ("code", 1), ("who", 1))
+E_TICKS, E_CODE, E_WHO = END.at("ticks", "code", "who")  # a plan's corruption code c: REJECTS[CORRUPTED[c - 1]]
 
 
 @kernel(inline=True)
@@ -173,29 +187,26 @@ def _store(hist: np.ndarray, k: int, t: float, o: TickOut) -> None:
 
 @kernel(inline=True)
 def _offer(rx: np.ndarray, hist: np.ndarray, j: int, reason: int, at: float, max_age: float, dt: float) -> None:
-    """``common.net.receiver.Receiver.offer`` for the packet of tick ``j`` arriving at ``at`` [s].
+    """The receiver's policy (``common.net.receiver``: ``sift``, then ``take``) for the packet of
+    tick ``j`` arriving at ``at`` [s], ``reason`` its corruption in the channel's plan (0: none).
 
     Its send time is j * dt [s], the very product the loop's clock gave it (and ``_store``
-    wrote into its row), so the age test reads no memory: the ring's rows are ~170 bytes a
+    wrote into its row), so the policy reads no memory: the ring's rows are ~170 bytes a
     tick, and one sent a delay ago is out of L1 and L2 for the longer delays (measured: its
-    load was ~3.5 % of the loop). A row is read only for a packet newer than the last."""
+    load was ~3.5 % of the loop). A row is read only for a packet newer than the last; kind
+    and run are the receiver's own (the loop carries no other)."""
     rx[RECEIVED] += 1
-    if reason != 0:
-        rx[REJECTED + reason - 1] += 1
+    if reason != 0:  # the codec's checksum catches the channel's corruption
+        rx[REJECTED + CORRUPTED[reason - 1]] += 1
         return
-    has = rx[HAS_LATEST] != 0.0
-    if j * dt < at - max_age and has:
-        rx[REJECTED + STALE] += 1
-        return
-    if has and j <= rx[LATEST]:
-        rx[REJECTED + (DUPLICATE if j == rx[LATEST] else STALE)] += 1
+    verdict, _ = sift(rx, 0, 0, j, j * dt, at, 0, 0, dt, MAX_AHEAD_S, max_age)
+    if verdict != NEWER:
         return
     h = hist[j & (hist.shape[0] - 1)]
     if h[H_FINITE] == 0.0:
         rx[REJECTED + NON_FINITE] += 1
         return
-    rx[HAS_LATEST], rx[LATEST], rx[ARRIVAL] = 1.0, j, at
-    rx[ACCEPTED] += 1
+    take(rx, j, at)
     for i in range(HISTORY):
         rx[NEWEST + i] = h[i]
 
@@ -219,7 +230,7 @@ def _remote(rx: np.ndarray) -> tuple[bool, Remote, float, float]:
     if rx[HAS_LATEST] == 0.0:
         return False, no_remote(), 0.0, 0.0
     h = rx[NEWEST : NEWEST + HISTORY]
-    return True, remote_fields(h), h[H_T], rx[ARRIVAL]
+    return True, remote_fields(h), h[F_T], rx[ARRIVAL]
 
 
 class Lanes(NamedTuple):
@@ -277,8 +288,8 @@ def _tick(km: SideK, ks: SideK, L: Lanes, b: int, k: int, dt: float, max_age: fl
     _store(hm, k, t, om)
     _store(hs, k, t, os_)
     ref = L.refs[b]
-    ref[0, k], ref[1, k], ref[2, k], ref[3, k] = om.xd[0], om.xd[1], om.dxd[0], om.dxd[1]
-    ref[4, k], ref[5, k], ref[6, k], ref[7, k] = os_.xd[0], os_.xd[1], os_.dxd[0], os_.dxd[1]
+    ref[M_XD, k], ref[M_XD + 1, k], ref[M_DXD, k], ref[M_DXD + 1, k] = om.xd[0], om.xd[1], om.dxd[0], om.dxd[1]
+    ref[S_XD, k], ref[S_XD + 1, k], ref[S_DXD, k], ref[S_DXD + 1, k] = os_.xd[0], os_.xd[1], os_.dxd[0], os_.dxd[1]
 
 
 @kernel(divide_unchecked=True)
@@ -310,23 +321,24 @@ def _run(km: SideK, ks: SideK, L: Lanes, n: int, dt: float, vmax: float, emax: f
             if not L.live[b]:
                 continue
             ref = L.refs[b]
-            code = divergence_code(L.s_m[b, Y : Y + 4], _x(L.log_m[b], k), (ref[0, k], ref[1, k]), vmax, emax)
+            code = divergence_code(L.s_m[b, Y : Y + 4], _x(L.log_m[b], k), (ref[M_XD, k], ref[M_XD + 1, k]), vmax, emax)
             who = 0
             if code == 0:
-                code = divergence_code(L.s_s[b, Y : Y + 4], _x(L.log_s[b], k), (ref[4, k], ref[5, k]), vmax, emax)
+                xd = (ref[S_XD, k], ref[S_XD + 1, k])
+                code = divergence_code(L.s_s[b, Y : Y + 4], _x(L.log_s[b], k), xd, vmax, emax)
                 who = 1
             if code != 0:
                 L.live[b] = False
-                L.end[b, 0], L.end[b, 1], L.end[b, 2] = k + 1, code, who
+                L.end[b, E_TICKS], L.end[b, E_CODE], L.end[b, E_WHO] = k + 1, code, who
                 left -= 1
         if left == 0:
             return
     for b in range(LANES):
         if L.live[b]:
-            L.end[b, 0], L.end[b, 1], L.end[b, 2] = n, 0, 0
+            L.end[b, E_TICKS], L.end[b, E_CODE], L.end[b, E_WHO] = n, 0, 0
 
 
-X_COL = sum(w for _, w in METRIC_COLUMNS[: [name for name, _ in METRIC_COLUMNS].index("x")])  # x's first log row
+X_COL = METRIC["x"]  # x's first log row
 
 
 @kernel(inline=True)
@@ -379,32 +391,32 @@ def _simulate_batch(
     c_m, c_s = _stack([master.st.ctrl] * LANES), _stack([slave.st.ctrl] * LANES)
     kept = links(plans, n, dt, LANES, keep=keeps_plans(cfg.channel.m2s, cfg.channel.s2m, n))
     s2m, m2s, r = kept.s2m, kept.m2s, kept.ring
-    L = Lanes(log_m, log_s, trace_m, trace_s, np.empty((nl, 8, n)), np.empty((nl, r, HISTORY)),
+    L = Lanes(log_m, log_s, trace_m, trace_s, np.empty((nl, REFS.width, n)), np.empty((nl, r, HISTORY)),
               np.empty((nl, r, HISTORY)), np.zeros((nl, RX_STATE)), np.zeros((nl, RX_STATE)), s_m, s_s, c_m, c_s,
               s2m, m2s, np.array([True] * nl + [False] * pad), np.zeros((LANES, 2), dtype=np.int64),
-              np.zeros((LANES, 3)), np.empty((4, LANES)), np.empty((2, LANES)))  # fmt: skip
+              np.zeros((LANES, END.width)), np.empty((4, LANES)), np.empty((2, LANES)))  # fmt: skip
     vmax, emax = cfg.sim.max_joint_speed, cfg.sim.max_task_error
     _run(master.k, slave.k, L, n, dt, vmax, emax, MAX_AGE_S)
     refs, rx_m, rx_s, end = L.refs, L.rx_m, L.rx_s, L.end
     results = []
     for b, seed in enumerate(seeds):
-        steps, code, who = int(end[b, 0]), int(end[b, 1]), int(end[b, 2])
+        steps, code, who = int(end[b, E_TICKS]), int(end[b, E_CODE]), int(end[b, E_WHO])
         reason = divergence_reason(("master", "slave")[who], code, vmax, emax)
         results.append(SimResult(
             controller=controller,
             seed=seed,
             t=np.arange(steps) * dt,
-            xd=refs[b, 0:2, :steps].T.copy(order="K"),
-            dxd=refs[b, 2:4, :steps].T.copy(order="K"),
-            master=split_columns(log_m[b, :, :steps].T, refs[b, 0:4, :steps].T,
+            xd=refs[b, REFS.span("master_xd"), :steps].T.copy(order="K"),
+            dxd=refs[b, REFS.span("master_dxd"), :steps].T.copy(order="K"),
+            master=split_columns(log_m[b, :, :steps].T, refs[b, M_XD : M_DXD + 2, :steps].T,
                                  trace_m[b, :, :steps].T if trace else None),
-            slave=split_columns(log_s[b, :, :steps].T, refs[b, 4:8, :steps].T,
+            slave=split_columns(log_s[b, :, :steps].T, refs[b, S_XD : S_DXD + 2, :steps].T,
                                 trace_s[b, :, :steps].T if trace else None),
             delays_m2s=kept.delays(b, M2S, steps),
             delays_s2m=kept.delays(b, S2M, steps),
             channel={"m2s": kept.stats(b, M2S, steps, int(rx_s[b, RECEIVED])),
                      "s2m": kept.stats(b, S2M, steps, int(rx_m[b, RECEIVED]))},
-            receivers={"master": _rx_stats(rx_m[b]), "slave": _rx_stats(rx_s[b])},
+            receivers={"master": rx_stats(rx_m[b]), "slave": rx_stats(rx_s[b])},
             safety={"master": safety_of(s_m[b], dt), "slave": safety_of(s_s[b], dt)},
             diverged=reason is not None,
             diverged_reason=reason,
@@ -418,8 +430,3 @@ def _stack(states: list[CtrlState]) -> CtrlState:
     n = [c.net for c in states]
     return CtrlState(BasisState(*(np.stack([getattr(x, f) for x in n]) for f in BasisState._fields)),
                      np.stack([c.dob for c in states]), np.stack([c.pid for c in states]))  # fmt: skip
-
-
-def _rx_stats(rx: np.ndarray) -> dict[str, object]:
-    rejected = {r: int(rx[REJECTED + i]) for i, r in enumerate(REJECTS) if rx[REJECTED + i]}
-    return {"received": int(rx[RECEIVED]), "accepted": int(rx[ACCEPTED]), "rejected": dict(sorted(rejected.items()))}

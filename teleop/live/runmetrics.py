@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from channel.process import load_channel_trace
+from channel.fates import load_channel_trace
 from common.config import Config
 from common.runtime.sideloop import load_side_trace
 from common.runtime.stats import summary

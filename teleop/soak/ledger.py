@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-CAUSES = ("delivered", "before_origin", "loss", "queue_full")
+from channel.fates import CAUSES
 
 
 def _ints(a: np.ndarray | Sequence[float]) -> np.ndarray:

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from channel.fates import CAUSES
 from common.config import to_dict
 from common.runtime.sideloop import load_side_trace
 from common.runtime.stats import summary
@@ -33,7 +34,7 @@ from common.runtime.tracefile import read_trace, trace_path
 from common.sim.lockstep import split_columns
 from common.sim.metrics import impedance_error, rms_norm, tick_periods
 from teleop.soak.hostile import REASONS
-from teleop.soak.ledger import CAUSES, classify
+from teleop.soak.ledger import classify
 from teleop.soak.profile import Slot, link_summary
 from teleop.soak.record import InstanceRecord as Instance
 from teleop.soak.record import SoakRecord as Soak
