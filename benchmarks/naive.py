@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from common.config import Config
-from common.control.controller import controller_params
+from common.control.controller import CONTROLLERS, controller_params
 from common.control.fuzzy import lyapunov_gain
 from common.coupling.scenario import DesiredPath
 from common.model.arm import forward_kinematics
@@ -53,6 +53,7 @@ class NaiveSide:
     def __init__(self, cfg: Config, role: str, controller: str) -> None:
         side = cfg.master if role == "master" else cfg.slave
         self.role, self.cfg, self.name = role, cfg, controller
+        self.c = CONTROLLERS[controller]  # which compensators
         self.arm, self.nom = side.arm, side.nominal
         self.dt = cfg.sim.dt
         self.y = np.array([*side.q0, *side.dq0], dtype=float)
@@ -60,13 +61,13 @@ class NaiveSide:
         self.d = np.array(side.disturbance.constant)
         imp = cfg.impedance
         self.H, self.B, self.K = np.array(imp.H), np.array(imp.B), np.array(imp.K)
-        ap = cfg.rbf if controller == "rbf" else cfg.anfis
+        ap = getattr(cfg, self.c.network or "anfis")
         self.ap = ap
         pb0, pb1 = lyapunov_gain(imp, ap.lyapunov_q)
         self.PB = np.column_stack([pb0, pb1])  # (4, 2)
         self.centres = np.zeros((0, 4))
         self.W = np.zeros((0, 2))
-        k, _ = controller_params(controller, self.nom, cfg.controller_params(), self.dt)
+        k, _ = controller_params(controller, self.nom, cfg.controller_params(controller), self.dt)
         self.q1, self.q2 = k.dob.q1, k.dob.q2
         self.z = np.zeros((2, 2))
         self.p_prev: np.ndarray | None = None
@@ -88,7 +89,7 @@ class NaiveSide:
             self.W = np.vstack([self.W, np.zeros(2)])
             d2 = np.append(d2, 0.0)
         h = np.exp(-d2 / (2 * ap.width**2))
-        phi = h / h.sum() if self.name != "rbf" else h
+        phi = h / h.sum() if self.c.network != "rbf" else h
         f = self.W.T @ phi
         E = np.concatenate([e, de])
         self.W = self.W + self.dt * ap.gamma * (np.outer(phi, E @ self.PB) - ap.nu * np.linalg.norm(E) * self.W)
@@ -132,11 +133,11 @@ class NaiveSide:
         e, de = x - xd, dx - dxd
         a = ddxd + (f_ext - self.B * de - self.K * e) / self.H - dJ @ dq
         tau = M @ np.linalg.solve(J, a) + C @ dq + G - J.T @ f_ext
-        if self.name in ("anfis-dob", "anfis", "rbf"):
+        if self.c.network:
             tau = tau - J.T @ self._net(np.concatenate([q, r]), e, de)
-        elif self.name == "pid":
+        if self.c.pid:
             tau = tau - J.T @ self._pid(e, de, f_ext)
-        if self.name in ("anfis-dob", "dob"):
+        if self.c.dob:
             tau = tau - self._dob(M, C, G, dq)
         self.u_applied = tau + J.T @ f_ext
         # the sensors: the true arm's x, dx and ddx under this torque (what the packet carries)

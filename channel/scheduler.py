@@ -10,7 +10,7 @@ earliest due packet (minus ``spin_s``, then busy-waits the rest), so a single
 thread both wakes for new packets and releases on time. One thread means no
 condition-variable ping-pong and no GIL contention between a release thread
 and a logger (a two-thread version of this measured a ~1 ms release-error
-p99 on this 2-core machine). For every packet the release error, actual
+p99 on a 2-core host). For every packet the release error, actual
 minus scheduled release time, is recorded.
 """
 

@@ -1,1 +1,3 @@
-"""Pure deterministic core of the teleoperation testbed: no clock, no sockets, no Rerun."""
+"""What the three processes share: the pure, deterministic core (``model``, ``control``, ``coupling``,
+``net``, ``side``, ``sim``, with ``config``, ``build``, ``layout``, ``checks``), compiled by ``jit``, and
+the process runtime (``runtime``). ARCHITECTURE.md has the layer map."""

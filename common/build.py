@@ -21,7 +21,7 @@ def make_side(cfg: Config, role: Role, controller: str, tag: int) -> Side:
     end-effector position; ``tag`` is the run's tag (``common.net.codec.run_tag``)."""
     path = DesiredPath(cfg.path, forward_kinematics(cfg.master.arm.k, cfg.master.q0))
     params = cfg.master if role == "master" else cfg.slave
-    return Side(role, params, cfg.coupling, path, controller, cfg.controller_params(), cfg.sim.dt,
+    return Side(role, params, cfg.coupling, path, controller, cfg.controller_params(controller), cfg.sim.dt,
                 cfg.sim.plant_substeps, tag)  # fmt: skip
 
 

@@ -15,16 +15,18 @@ import functools
 import math
 import tomllib
 import typing
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from common.checks import positive
-from common.control.controller import ControllerParams, PidParams
+from common.control.controller import ControllerParams, controller
 from common.control.dob import DobParams
 from common.control.fuzzy import AdaptiveParams
 from common.control.impedance import ImpedanceParams
+from common.control.pid import PidParams
+from common.coupling.base import CouplingParams
 from common.coupling.scenario import PathParams
-from common.coupling.select import CouplingParams
 from common.model.plant import DisturbanceParams
 from common.net.link import LinkParams
 from common.side.step import SideParams
@@ -83,8 +85,11 @@ class Config:
     slave: SideParams = field(default_factory=_slave_default)
     channel: ChannelParams = field(default_factory=ChannelParams)
 
-    def controller_params(self) -> ControllerParams:
-        return ControllerParams(self.impedance, self.anfis, self.rbf, self.dob, self.pid)
+    def controller_params(self, name: str) -> ControllerParams:
+        """The parameters of controller ``name``: the impedance and the sections of its compensators."""
+        c = controller(name)
+        return ControllerParams(self.impedance, getattr(self, c.network) if c.network else None,
+                                self.dob if c.dob else None, self.pid if c.pid else None)  # fmt: skip
 
 
 # ---------------------------------------------------------------- loading
@@ -215,10 +220,16 @@ def apply(cfg: Config, assignment: dict[str, Any]) -> Config:
 
 def parse_value(text: str, what: str) -> Any:
     """One value as a command line gives it: an integer, a number, ``true``/``false``, a TOML
-    array in brackets (``[200, 200]``, for a key of two values) or a bare word (a string)."""
+    array in brackets (``[200, 200]``, for a key of two values), a quoted TOML string (for one
+    with a comma in it) or a bare word (a string)."""
     item = text.strip()
     if not item:
         raise ValueError(f"{what}: empty value")
+    if item[0] in "\"'":
+        try:
+            return tomllib.loads(f"v = {item}")["v"]
+        except tomllib.TOMLDecodeError as err:
+            raise ValueError(f"{what}: not a TOML string: {item!r} ({err})") from None
     if item.startswith("["):
         try:
             v = tomllib.loads(f"v = {item}")["v"]
@@ -234,9 +245,14 @@ def parse_value(text: str, what: str) -> Any:
 
 
 def split_values(spec: str) -> list[str]:
-    """The comma-separated items of ``spec``, a comma inside brackets not splitting."""
-    items, depth, start = [], 0, 0
+    """The comma-separated items of ``spec``, a comma inside brackets or quotes not splitting."""
+    items, depth, start, quote = [], 0, 0, ""
     for i, ch in enumerate(spec):
+        if quote:
+            quote = "" if ch == quote else quote
+            continue
+        if ch in "\"'":
+            quote = ch
         depth += {"[": 1, "]": -1}.get(ch, 0)
         if ch == "," and depth == 0:
             items.append(spec[start:i])
@@ -253,10 +269,21 @@ def parse_assignment(item: str) -> tuple[str, Any]:
     if not sep or not key:
         raise ValueError(f"--set {item!r}: expected KEY=VALUE")
     what = f"--set {key}"
-    if len(split_values(text)) > 1 or text.count(":") == 2:
+    if len(split_values(text)) > 1 or (text.count(":") == 2 and text.strip()[:1] not in "\"'"):
         raise ValueError(f"{what}: one value expected, got {text!r} (a list or a:b:n range of values is a "
                          f"sweep: teleop sweep --set {key}={text})")  # fmt: skip
     return key, parse_value(text, what)
+
+
+def assignments(items: Sequence[str]) -> dict[str, Any]:
+    """``--set``'s items (``parse_assignment`` each) as one assignment; a key given twice is refused."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, value = parse_assignment(item)
+        if key in out:
+            raise ValueError(f"--set {key}: given twice")
+        out[key] = value
+    return out
 
 
 # ---------------------------------------------------------------- dumping

@@ -42,17 +42,22 @@ import time
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
+from functools import partial
 from typing import Any
 
 import numpy as np
 
 from benchmarks.naive import NaiveSide
+from common.build import make_sides
 from common.config import Config
-from common.coupling.select import Remote
+from common.coupling.base import Remote
 from common.jit import entry
 from common.net.codec import fields
+from common.net.delays import Traces
+from common.runtime.configfile import delay_traces
 from common.side.step import LOG_WIDTH, ROW_WIDTH, SideK, SideState, log_views, side_advance, side_control
-from common.sim.lockstep import LANES, make_sides, simulate, simulate_lanes
+from common.sim.lockstep import NO_TRACES, simulate, simulate_lanes
+from common.sim.result import LANES
 from common.sim.stepwise import simulate_stepwise
 from teleop.args import add_config_args, positive_float
 from teleop.hostinfo import host_facts
@@ -89,6 +94,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=192,
         metavar="N",
         help="runs of --duration seconds in the sweep throughput figure, a third per controller (default: 192)",
+    )
+    b.add_argument(
+        "--startup-repeats",
+        type=positive_float,
+        default=3,
+        metavar="N",
+        help="warm spawns of each side to take the start-up's median of (default: 3)",
+    )
+    b.add_argument(
+        "--startup-window",
+        type=positive_float,
+        default=8.0,
+        metavar="S",
+        help="how long each spawned side may take to tick, and runs (default: 8)",
     )
     add_config_args(b)
     b.add_argument("--json", action="store_true", help="print JSON instead of a table")  # fmt: skip
@@ -198,15 +217,16 @@ def realtime_factor(
     return {"duration_s": duration, "median_wall_s": w, "realtime_factor": duration / w}
 
 
-def lanes_factor(cfg: Config, controller: str, duration: float, repeats: int) -> dict[str, float]:
+def lanes_factor(cfg: Config, controller: str, duration: float, repeats: int, traces: Traces = NO_TRACES
+                 ) -> dict[str, float]:  # fmt: skip
     """LANES runs in one ``simulate_lanes`` loop (the sweep's path): simulated seconds per wall
     second over all of them, and the per-side step that works out to (median of repeats)."""
     c = replace(cfg, sim=replace(cfg.sim, duration=duration))
-    simulate_lanes(replace(c, sim=replace(c.sim, duration=0.01)), controller, [0])
+    simulate_lanes(replace(c, sim=replace(c.sim, duration=0.01)), controller, [0], traces=traces)
     walls = []
     for i in range(repeats):
         t0 = time.perf_counter()
-        simulate_lanes(c, controller, list(range(1 + i * LANES, 1 + (i + 1) * LANES)), trace=False)
+        simulate_lanes(c, controller, list(range(1 + i * LANES, 1 + (i + 1) * LANES)), trace=False, traces=traces)
         walls.append(time.perf_counter() - t0)
     w = statistics.median(walls)
     steps = LANES * 2 * round(duration / cfg.sim.dt)
@@ -241,9 +261,9 @@ def sweep_throughput(cfg: Config, runs: int = 192, duration: float = 20.0, naive
             "sim_s_per_s_per_core": rate / cores, "cores": cores}  # fmt: skip
 
 
-def startup_s(role: str, dt: float, rerun: bool = False) -> float | None:
+def startup_s(role: str, dt: float, rerun: bool = False, window: float = 8.0) -> float | None:
     """Seconds from spawning a side process to its first tick (origin = spawn time); None
-    when it did not tick within the 8 s it was given. ``rerun``: with its .rrd tee file
+    when it did not tick within the ``window`` [s] it was given. ``rerun``: with its .rrd tee file
     (its Rerun relay started: it imports Rerun beside the side), as in ``teleop run``;
     else ``--no-rerun``."""
     import subprocess
@@ -256,7 +276,8 @@ def startup_s(role: str, dt: float, rerun: bool = False) -> float | None:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.time()
         argv = [sys.executable, "-m", role, "--mode", "peer", "--no-multicast-scouting",
-                *(() if rerun else ("--no-rerun",)), "--t0", repr(t0), "--duration", "8", "--out", tmp]  # fmt: skip
+                *(() if rerun else ("--no-rerun",)), "--t0", repr(t0), "--duration", repr(window),
+                "--out", tmp]  # fmt: skip
         r = subprocess.run(argv, capture_output=True, timeout=60)
         path = trace_path(Path(tmp), role, "ticks")
         if r.returncode != 0 or not path.exists():
@@ -265,15 +286,15 @@ def startup_s(role: str, dt: float, rerun: bool = False) -> float | None:
         return float(k[0]) * dt if len(k) else None
 
 
-def _startup(role: str, dt: float, repeats: int = 3) -> dict[str, float | None]:
+def _startup(role: str, dt: float, repeats: int = 3, window: float = 8.0) -> dict[str, float | None]:
     """The first spawn (``cold``), then the median of ``repeats`` spawns without and with Rerun."""
 
     def median(xs: list[float | None]) -> float | None:
         return None if None in xs else float(np.median(xs))
 
-    cold = startup_s(role, dt)
-    warm = [startup_s(role, dt) for _ in range(repeats)]
-    rerun = [startup_s(role, dt, rerun=True) for _ in range(repeats)]
+    cold = startup_s(role, dt, window=window)
+    warm = [startup_s(role, dt, window=window) for _ in range(repeats)]
+    rerun = [startup_s(role, dt, rerun=True, window=window) for _ in range(repeats)]
     return {"cold": cold, "warm": median(warm), "warm_rerun": median(rerun), "repeats": repeats}
 
 
@@ -282,24 +303,48 @@ def _step_costs(cfg: Config, c: str, steps: int) -> dict[str, Any]:
             "naive": naive_costs(cfg, c, min(steps, 2000))}  # fmt: skip
 
 
-def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, sweep_runs: int = 192) -> int:
+def _commit() -> str | None:
+    """The checkout's commit (with ``+`` when it has local changes), or None outside a git checkout."""
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              timeout=10)  # fmt: skip
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10)  # fmt: skip
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    if head.returncode != 0:
+        return None
+    return head.stdout.strip() + ("+" if dirty.stdout.strip() else "")
+
+
+def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, sweep_runs: int = 192,
+         startup_repeats: int = 3, startup_window: float = 8.0) -> int:  # fmt: skip
     from teleop.warm import warm
 
     warm(cfg)
+    traces = delay_traces(cfg)
     doc: dict[str, Any] = {
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "commit": _commit(),
         "machine": {"arch": platform.machine(), **host_facts()},  # CPU model, cores, kernel, preemption, python
         "step_cost": {c: _step_costs(cfg, c, steps) for c in ALL},
         "offline": {
-            "compiled": realtime_factor(cfg, "anfis-dob", duration, repeats),
-            "lanes": lanes_factor(cfg, "anfis-dob", duration, repeats),
-            "stepwise": realtime_factor(cfg, "anfis-dob", min(duration, 5.0), 1, simulate_stepwise),
+            "compiled": realtime_factor(cfg, "anfis-dob", duration, repeats, partial(simulate, traces=traces)),
+            "lanes": lanes_factor(cfg, "anfis-dob", duration, repeats, traces),
+            "stepwise": realtime_factor(
+                cfg, "anfis-dob", min(duration, 5.0), 1, partial(simulate_stepwise, traces=traces)
+            ),
             "naive": realtime_factor(cfg, "anfis-dob", min(duration, 5.0), 1, _naive_run),
         },
         "sweep": {
             "compiled": sweep_throughput(cfg, sweep_runs, duration),
             "naive": sweep_throughput(cfg, max(2, os.cpu_count() or 1), min(duration, 2.0), naive=True),
         },
-        "startup_s": {r: _startup(r, cfg.sim.dt) for r in ("master", "slave")},
+        "startup_s": {r: _startup(r, cfg.sim.dt, startup_repeats, startup_window) for r in ("master", "slave")},
     }
     if as_json:
         print(json.dumps(doc, indent=2))

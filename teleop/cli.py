@@ -41,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--check", type=Path, metavar="FILE", help="validate FILE and print the effective config (defaults filled in)"
     )
     c.add_argument("--set", nargs="+", action="extend", default=[], metavar="KEY=VALUE", dest="sets",
-                   help="with --check: keys set over the file's")  # fmt: skip
+                   help="keys set over the defaults (--dump) or the file's (--check)")  # fmt: skip
 
     from teleop.live import link, router, run, secure
     from teleop.offline import compare, sweep
@@ -88,14 +88,14 @@ def main(argv: list[str] | None = None) -> int:
         parser = argparse.ArgumentParser(prog="teleop")
         link.add_parser(parser.add_subparsers(dest="command", required=True, metavar="COMMAND"))
         return link.main(parser.parse_args(argv))
-    from common.config import Config, ConfigError, to_toml
+    from common.config import ConfigError, to_toml
     from common.runtime import configfile
 
     args = build_parser().parse_args(argv)
     try:
         if args.command == "config":
             if args.dump:
-                sys.stdout.write(to_toml(Config()))
+                sys.stdout.write(to_toml(configfile.load(None, args.sets)))
             else:
                 sys.stdout.write(to_toml(configfile.load(args.check, args.sets)))
             return 0
@@ -129,7 +129,8 @@ def _process(name: str, argv: list[str]) -> int:
 def _check_controllers(cfg: object, args: argparse.Namespace) -> bool:
     """Refuse a controller the coupling cannot run; warn where pd-damping's condition may not hold."""
     from common.control.controller import CONTROLLERS
-    from common.coupling.select import force_source_error, pd_warnings
+    from common.coupling.pd_damping import pd_warnings
+    from common.coupling.select import force_source_error
 
     named = getattr(args, "controller", None) or getattr(args, "controllers", None) or "anfis-dob"
     for c in CONTROLLERS if named == "all" else [x.strip() for x in named.split(",") if x.strip()]:
@@ -186,7 +187,8 @@ def _dispatch(cfg: object, args: argparse.Namespace) -> int:
     if cmd == "bench":
         from teleop import bench
 
-        return bench.main(cfg, int(args.steps), args.duration, int(args.repeats), args.json, int(args.sweep_runs))
+        return bench.main(cfg, int(args.steps), args.duration, int(args.repeats), args.json, int(args.sweep_runs),
+                          int(args.startup_repeats), args.startup_window)  # fmt: skip
     raise AssertionError(cmd)
 
 

@@ -4,7 +4,7 @@
 results can be told apart by machine. The preemption model matters most to
 the real-time loops: under ``none`` a task inside a system call keeps its CPU,
 even against a SCHED_FIFO loop whose deadline has come, until it reaches a
-preemption point (README, Loops). A kernel built with ``PREEMPT_DYNAMIC``
+preemption point (docs/processes.md: loops). A kernel built with ``PREEMPT_DYNAMIC``
 chooses its model at boot (``preempt=`` on its command line) and, where
 debugfs allows, at run time (``/sys/kernel/debug/sched/preempt``).
 """

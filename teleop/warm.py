@@ -50,6 +50,6 @@ def warm(cfg: Config | None = None) -> float:
     short = replace(c, sim=replace(c.sim, duration=10 * c.sim.dt))
     for name in CONTROLLERS:
         compute(short, simulate(short, name, seed=0, traces=delay_traces(c)))
-    for side in make_sides(c, CONTROLLERS[0], 0):
+    for side in make_sides(c, next(iter(CONTROLLERS)), 0):
         prime(side)
     return time.perf_counter() - t0

@@ -18,8 +18,9 @@ import pytest
 from common.config import ConfigError, from_dict, from_toml
 from common.runtime.sideloop import COLUMN, load_side_trace
 from common.side.step import LOG_COLUMNS
-from common.sim.lockstep import SimResult, simulate
+from common.sim.lockstep import simulate
 from common.sim.metrics import compute
+from common.sim.result import SimResult
 
 ROOT = Path(__file__).resolve().parents[1]
 TELEOP = [sys.executable, "-m", "teleop"]
@@ -134,6 +135,7 @@ def test_drift_compensation_pulls_the_slave_reference_back_to_the_delayed_master
     assert gaps[1] < 0.7 * gaps[0], gaps
 
 
+@pytest.mark.live
 @pytest.mark.parametrize("architecture", ["position-force", "wave", "pd-damping", "tdpa"])
 def test_the_architecture_runs_live_as_three_processes(tmp_path: Path, architecture: str) -> None:
     """The real processes couple the same way: under position-force every slave reference
@@ -176,6 +178,7 @@ def test_the_architecture_runs_live_as_three_processes(tmp_path: Path, architect
     assert doc["metrics"]["master_slave_rmse_m"] < (0.1 if architecture == "tdpa" else 0.05)
 
 
+@pytest.mark.slow
 def test_a_sweep_compares_architectures_row_for_row_with_single_runs(tmp_path: Path) -> None:
     out = tmp_path / "sweep"
     r = subprocess.run([*TELEOP, "sweep", "--controllers", "anfis-dob", "--set",
@@ -235,6 +238,7 @@ def test_pd_damping_converges_and_the_dob_removes_the_slaves_offset() -> None:
     assert gaps["dob"] < 0.2 * gaps["nominal"], gaps
 
 
+@pytest.mark.live
 def test_the_pd_damping_gain_condition_is_checked_at_start_up(tmp_path: Path) -> None:
     cases = {
         "bad": ("pd_damping = 5.0\n", "stability needs 4 B_m B_s > (T*_m^2 + T*_s^2) K_m K_s"),

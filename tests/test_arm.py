@@ -1,4 +1,4 @@
-"""Plant properties that must hold for any correct 2-link model (SPEC section 2)."""
+"""Plant properties that must hold for any correct 2-link model (docs/model.md)."""
 
 from __future__ import annotations
 

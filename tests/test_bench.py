@@ -1,4 +1,5 @@
-"""``teleop bench --json`` prints every figure it promises (values are machine-dependent: not asserted)."""
+"""``teleop bench --json`` prints every figure it promises, each in the order of magnitude it must have
+against the naive reference (the figures themselves are the machine's: benchmarks/results/)."""
 
 from __future__ import annotations
 
@@ -10,29 +11,35 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from teleop.warm import PACKAGES, write_bytecode
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_bench_json_has_every_figure() -> None:
     r = subprocess.run([sys.executable, "-m", "teleop", "bench", "--json", "--steps", "200", "--duration", "1",
-                        "--repeats", "1", "--sweep-runs", "4"], cwd=ROOT, capture_output=True, text=True,
-                       timeout=300)  # fmt: skip
+                        "--repeats", "1", "--sweep-runs", "3", "--startup-repeats", "1", "--startup-window", "4"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)  # fmt: skip
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert set(doc["step_cost"]) == {"anfis-dob", "anfis", "dob", "rbf", "pid", "nominal"}
-    for path in ("kernel", "process", "naive"):
+    for c, cost in doc["step_cost"].items():
         for side in ("master", "slave"):
-            assert doc["step_cost"]["pid"][path][side]["median_us"] > 0, (path, side)
-    for run in ("compiled", "lanes", "stepwise", "naive"):
-        assert doc["offline"][run]["realtime_factor"] > 0, run
+            kernel, process, naive = (cost[path][side]["median_us"] for path in ("kernel", "process", "naive"))
+            # the compiled step is two orders of magnitude under the naive one, the process's call in between
+            assert 0 < kernel < process < naive and naive > 10 * kernel, (c, side, kernel, process, naive)
+    rtf = {run: doc["offline"][run]["realtime_factor"] for run in ("compiled", "lanes", "stepwise", "naive")}
+    assert rtf["compiled"] > rtf["stepwise"] > rtf["naive"] > 0, rtf
     assert doc["offline"]["lanes"]["per_side_step_us"] > 0
     for run in ("compiled", "naive"):
         assert doc["sweep"][run]["sim_s_per_s"] > 0 and doc["sweep"][run]["cores"] >= 1, run
+    assert doc["sweep"]["compiled"]["sim_s_per_s"] > doc["sweep"]["naive"]["sim_s_per_s"]
     for role in ("master", "slave"):
-        assert 0 < doc["startup_s"][role]["warm"] < 30  # the process started and ticked
-        assert 0 < doc["startup_s"][role]["warm_rerun"] < 30  # also with Rerun and its .rrd tee
+        assert 0 < doc["startup_s"][role]["warm"] < 4  # the process started and ticked within its window
+        assert 0 < doc["startup_s"][role]["warm_rerun"] < 4  # also with Rerun and its .rrd tee
 
 
 def test_the_naive_baseline_is_the_same_computation() -> None:

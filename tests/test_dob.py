@@ -22,7 +22,7 @@ def _closed_loop(dist: DisturbanceParams, seconds: float, nominal: ArmParams | N
     cfg = Config()
     arm = ArmParams()
     plant = Plant(arm, dist)
-    ctrl = ImpedanceController("dob", nominal or arm, cfg.controller_params(), DT)
+    ctrl = ImpedanceController("dob", nominal or arm, cfg.controller_params("dob"), DT)
     q0 = (math.pi / 3, math.pi / 3)
     path = DesiredPath(PathParams(), plant.terms(q0, (0.0, 0.0)).x)
     y = (*q0, 0.0, 0.0)
@@ -44,6 +44,7 @@ def _closed_loop(dist: DisturbanceParams, seconds: float, nominal: ArmParams | N
     return np.array(ts), np.array(est), np.array(true)
 
 
+@pytest.mark.slow
 def test_constant_disturbance_is_recovered() -> None:
     t, est, true = _closed_loop(DisturbanceParams(constant=(1.0, -0.5)), 2.0)
     late = t > 0.2

@@ -18,6 +18,7 @@ from common.runtime.sideloop import load_side_trace
 from common.runtime.tracefile import read_trace, trace_path
 from teleop.live.supervisor import free_port, wait_port
 
+pytestmark = pytest.mark.live
 ROOT = Path(__file__).resolve().parents[1]
 
 

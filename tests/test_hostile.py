@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from common.net.codec import KIND_MASTER, KIND_SLAVE, StateMsg, encode, run_tag
 
+pytestmark = pytest.mark.live
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -16,8 +16,9 @@ from common.config import from_dict
 from common.net.link import LinkParams
 from common.side.step import METRIC_COLUMNS
 from common.sim.linkplan import _plan_per_packet, bucket_order, plan, stable_order
-from common.sim.lockstep import SimResult, simulate, simulate_lanes
+from common.sim.lockstep import simulate, simulate_lanes
 from common.sim.metrics import compute
+from common.sim.result import SimResult
 from common.sim.stepwise import simulate_stepwise
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -132,6 +133,7 @@ def test_the_ring_of_sent_states_is_large_enough_and_its_size_matters(case: str,
     assert not np.array_equal(small.slave["q"], ref.slave["q"])
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(jit.python_mode(), reason="numba is off: nothing to compare against")
 def test_compiled_kernels_are_bit_identical_to_the_same_source_run_as_python(tmp_path: Path) -> None:
     out = tmp_path / "python.pkl"

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("common", "master", "slave", "channel", "teleop", "benchmarks")
 # The pure, deterministic core: no clock, socket, Zenoh, Rerun, file, print or global RNG.
 PURE = ("common.model", "common.control", "common.coupling", "common.net", "common.side", "common.sim",
-        "common.config", "common.build", "common.checks", "common.layout")  # fmt: skip
+        "common.config", "common.build", "common.checks", "common.layout", "common.quantiles")  # fmt: skip
 FORBIDDEN_IMPORTS = ("zenoh", "rerun", "socket", "subprocess", "threading", "multiprocessing", "asyncio", "time",
                      "datetime", "logging", "random", "os", "pathlib", "shutil", "signal", "select", "urllib",
                      "common.runtime", "teleop", "master", "slave", "channel", "benchmarks")  # fmt: skip
@@ -62,6 +62,21 @@ def imports(path: Path, name: str) -> list[tuple[str, list[str], int]]:
     return out
 
 
+def module_names(tree: ast.AST, name: str, known: dict[str, Path]) -> dict[str, str]:
+    """The local names a module binds to the project's modules (``import a.b as c``, ``from a import b``)."""
+    out = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name in known:
+                    out[a.asname or a.name.split(".")[0]] = a.name
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            for a in node.names:
+                if f"{node.module}.{a.name}" in known:
+                    out[a.asname or a.name] = f"{node.module}.{a.name}"
+    return out
+
+
 def within(module: str, prefixes: tuple[str, ...]) -> bool:
     return any(module == p or module.startswith(p + ".") for p in prefixes)
 
@@ -92,7 +107,11 @@ def violations(root: Path) -> list[str]:
                 if n.startswith("_") and not n.startswith("__") and first in PACKAGES:
                     out.append(f"{where}:{line}: takes the private name {n} of {mod}")
             graph[name].update(t for t in project_target(mod, names, known) if t != name)
+        bound = module_names(tree, name, known)
         for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in bound
+                    and node.attr.startswith("_") and not node.attr.startswith("__")):  # fmt: skip
+                out.append(f"{where}:{node.lineno}: takes the private name {node.attr} of {bound[node.value.id]}")
             call = isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in FORBIDDEN_CALLS
             if pure and call:
                 out.append(f"{where}:{node.lineno}: the pure core calls {node.func.id}()")
@@ -146,9 +165,11 @@ def test_the_project_keeps_its_layers() -> None:
 
 
 def test_importing_the_pure_core_loads_no_zenoh_rerun_or_scipy_stats() -> None:
-    """What the pure core pulls in when imported, transitively: none of the runtime's world."""
+    """What the pure core pulls in when imported, transitively: none of the runtime's world (its own
+    direct imports of sockets, subprocesses or clocks are the AST check's: numpy and scipy import
+    those for themselves)."""
     code = ("import sys; " + "; ".join(f"import {m}" for m in PURE) + "; "
-            "print(sorted(m for m in ('zenoh', 'rerun', 'socket', 'subprocess', 'common.runtime', 'teleop', "
+            "print(sorted(m for m in ('zenoh', 'rerun', 'common.runtime', 'teleop', 'master', 'slave', 'channel', "
             "'scipy.stats', 'matplotlib') if m in sys.modules))")  # fmt: skip
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -184,6 +205,7 @@ def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
         ({"common/runtime/clock.py": "from teleop import cli\n"}, "common imports teleop (an upper layer)"),
         ({"channel/process.py": "from master.process import main\n"}, "channel imports master.process"),
         ({"teleop/a.py": "from teleop.b import _helper\n", "teleop/b.py": ""}, "private name _helper"),
+        ({"teleop/a.py": "from teleop import b\nb._start()\n", "teleop/b.py": ""}, "private name _start of teleop.b"),
         ({"teleop/a.py": "from teleop import b\n", "teleop/b.py": "from teleop import a\n"}, "import cycle"),
     ],
 )

@@ -23,6 +23,7 @@ from common.sim.lockstep import simulate
 from common.sim.metrics import compute
 from tests.test_sim import _read_scalars
 
+pytestmark = pytest.mark.live
 ROOT = Path(__file__).resolve().parents[1]
 TELEOP = [sys.executable, "-m", "teleop"]
 LAW = stats.foldnorm(0.1 / 0.01, scale=0.01)

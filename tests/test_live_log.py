@@ -136,6 +136,7 @@ def test_a_sigkilled_process_keeps_what_it_handed_over(tmp_path: Path) -> None:
     assert np.array_equal(got, np.column_stack([np.arange(1000), -np.arange(1000)]).astype(float))
 
 
+@pytest.mark.slow
 def test_a_stuck_relay_costs_bounded_memory_and_close_does_not_hang(tmp_path: Path) -> None:
     """SIGSTOP the relay: the pipe fills, the backlog limit drops (and counts) what exceeds it,
     handing rows over stays quick, and ``close`` ends the relay after its timeout."""

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from common.config import from_dict
+from common.coupling.base import INPUT, INPUT_LIVE, coupling_state, set_operator_input
 from common.coupling.scenario import DesiredPath, HumanForceParams, PathParams, human_force
-from common.coupling.select import INPUT, INPUT_LIVE, coupling_state, set_operator_input
 from common.runtime.sideloop import COLUMN, load_side_trace
 from master import opinput
 from master.opinput import EV_ABS, EV_REL, EV_SYN, EVENT, EvdevInput, ScriptInput, open_input
@@ -132,6 +132,7 @@ def test_bad_input_specs_are_explained() -> None:
     assert operator_input(None, "open-loop") is None
 
 
+@pytest.mark.live
 def test_a_live_run_follows_a_stick_pushed_right(tmp_path: Path) -> None:
     # The operator pushes the stick fully right before the run starts and holds it: the hand pulls the
     # master toward x0 + 0.3 m against its own target stiffness, 200 / (200 + 100) of the way, and

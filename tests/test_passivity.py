@@ -6,7 +6,8 @@ import numpy as np
 
 from common.config import from_dict
 from common.coupling.passivity import E_IN, E_OUT, account, damping_gain, excess
-from common.sim.lockstep import SimResult, simulate
+from common.sim.lockstep import simulate
+from common.sim.result import SimResult
 
 HAND = {"model": "spring-damper", "offset": [0.0, 0.0], "amplitude": [0.0, 0.0]}
 

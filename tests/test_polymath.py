@@ -61,6 +61,7 @@ def test_the_general_rk4_gives_the_dry_one_bits_on_a_dry_plant() -> None:
 WET = WaterParams(enabled=True, drag_linear=1.0, current_velocity=(0.1, 0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("water", [WaterParams(), WET])
 @pytest.mark.parametrize("substeps", [1, 3])
 def test_plant_lanes_give_each_run_the_bits_of_its_own_step(water: WaterParams, substeps: int) -> None:
@@ -77,6 +78,7 @@ def test_plant_lanes_give_each_run_the_bits_of_its_own_step(water: WaterParams, 
     assert np.array_equal(ys, ref)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(jit.python_mode(), reason="numba is off: nothing is vectorized")
 def test_the_dry_plant_lanes_are_vectorized() -> None:
     """The point of the lanes: LLVM turned the loop over runs into packed SIMD arithmetic."""

@@ -1,11 +1,11 @@
-"""``common.sim.quantiles``: numpy's percentiles, exactly, with and without a partition."""
+"""``common.quantiles``: numpy's percentiles, exactly, with and without a partition."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from common.sim.quantiles import percentiles, sorted_percentiles
+from common.quantiles import percentiles, sorted_percentiles
 
 QS = (0, 1, 25, 33.3, 50, 75, 99, 99.9, 100)
 

@@ -51,6 +51,7 @@ def study(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_compare_writes_every_architecture_s_runs_chirp_and_sweep(study: Path) -> None:
     for arch in ARCHS:
         for kind in ("runs", "transparency"):
@@ -67,6 +68,7 @@ def test_compare_writes_every_architecture_s_runs_chirp_and_sweep(study: Path) -
     )
 
 
+@pytest.mark.slow
 def test_the_report_renders_in_chromium_with_every_figure_and_architecture(study: Path) -> None:
     dom = _dom(study / "report.html")
     body = re.search(r"<body([^>]*)>", dom).group(1)
@@ -114,6 +116,7 @@ def test_robustness_counts_divergence_and_the_stable_range() -> None:
     assert stable_up_to(cells) == 0.0 and stable_up_to(cells[1:]) is None
 
 
+@pytest.mark.slow
 def test_a_damaged_trace_or_sweep_row_is_left_out_not_fatal(study: Path, tmp_path: Path) -> None:
     copy = tmp_path / "copy"
     shutil.copytree(study, copy)

@@ -14,6 +14,7 @@ import zenoh
 from common.net.codec import KIND_MASTER, StateMsg, encode, run_tag
 from teleop.live.secure import generate
 
+pytestmark = pytest.mark.live
 ROOT = Path(__file__).resolve().parents[1]
 
 

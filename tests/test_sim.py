@@ -82,6 +82,7 @@ def test_papers_claim_anfis_dob_beats_the_baselines(paper_runs: dict[str, list[f
         assert ours < theirs, f"seed {seed}: anfis-dob {ours:.3e} m vs {baseline} {theirs:.3e} m"
 
 
+@pytest.mark.slow
 def test_sim_command_writes_everything_and_repeats_exactly(tmp_path: Path) -> None:
     from rerun.chunk import RrdReader
 
@@ -209,6 +210,7 @@ print(json.dumps(compute(cfg, simulate(cfg, sys.argv[1], 3)), sort_keys=True))
 """
 
 
+@pytest.mark.slow
 def test_metrics_are_the_same_bits_whatever_blas_threads_the_process_has() -> None:
     """A sweep's rows are bit-identical to ``teleop sim`` in any worker: a Dask worker or a
     script that imports numpy before ``teleop`` keeps OpenBLAS's default of a thread per core,

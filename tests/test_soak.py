@@ -1,7 +1,7 @@
 """``teleop soak`` end to end: the default profile's one-minute cycle, and soaks that must fail.
 
 Timing figures (lateness, overruns, release error) are printed, not asserted:
-they depend on how busy this shared machine is (README: soak). Everything
+they depend on how busy this shared machine is (docs/soak.md). Everything
 else the soak judges is asserted here.
 """
 
@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.live
 ROOT = Path(__file__).resolve().parents[1]
 TELEOP = [sys.executable, "-m", "teleop"]
 TIMING = ("lateness p99", "overruns", "release error")

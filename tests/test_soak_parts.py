@@ -115,20 +115,20 @@ def test_each_hostile_packet_is_rejected_for_its_reason(reason: str) -> None:
 
 
 def test_ticks_skipped_across_a_phase_edge_are_counted_in_both_phases() -> None:
+    from teleop.soak.invariants import Sides, side_row
     from teleop.soak.profile import Slot
-    from teleop.soak.report import Sides, _side_row
 
     sides = Sides.__new__(Sides)
     sides.dt = 1e-3
     k = np.array([*range(0, 998), *range(1003, 2000)], dtype=float)  # 998..1002 skipped, across t = 1 s
     zeros = np.zeros(len(k))
     sides.by = {"master": [(None, {"k": k, "lateness_us": zeros, "work_us": zeros, "safe": zeros})], "slave": []}
-    first = _side_row(sides, "master", Slot(0, None, 0.0, 1.0), 1e-3)
-    second = _side_row(sides, "master", Slot(1, None, 1.0, 2.0), 1e-3)
+    first = side_row(sides, "master", Slot(0, None, 0.0, 1.0), 1e-3)
+    second = side_row(sides, "master", Slot(1, None, 1.0, 2.0), 1e-3)
     assert (first["ticks"], first["skipped"]) == (998, 2)
     assert (second["ticks"], second["skipped"]) == (997, 3)
     # before an instance's first tick and after its last, nothing is counted as skipped
-    late = _side_row(sides, "master", Slot(2, None, 1.5, 2.5), 1e-3)
+    late = side_row(sides, "master", Slot(2, None, 1.5, 2.5), 1e-3)
     assert (late["ticks"], late["skipped"]) == (500, 0)
 
 

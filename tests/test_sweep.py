@@ -15,8 +15,9 @@ import pytest
 from common.config import ConfigError
 from common.runtime.configfile import load
 from common.sim import metrics
-from common.sim.lockstep import KEEP_TICKS, channel_plans, simulate
+from common.sim.lockstep import channel_plans, simulate
 from common.sim.metrics import _delay_stats, compute, delay_stats
+from common.sim.result import KEEP_TICKS
 from teleop.offline.grid import Axis, apply, config_of, parse_values, runs
 from teleop.offline.sweep import batches, flatten, groups
 
@@ -131,6 +132,7 @@ def test_a_bad_grid_is_refused_before_anything_runs(tmp_path: Path) -> None:
     assert r.returncode == 2 and "set by two axes" in r.stderr, r.stderr
 
 
+@pytest.mark.slow
 def test_a_dask_cluster_gives_the_same_rows(local_sweep: Path, tmp_path: Path) -> None:
     distributed = pytest.importorskip("dask.distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as lc:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.live
 ROOT = Path(__file__).resolve().parents[1]
 
 

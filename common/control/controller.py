@@ -1,4 +1,4 @@
-"""Bilateral impedance controllers with one interface (SPEC section 4).
+"""Bilateral impedance controllers with one interface (docs/model.md: the controllers).
 
 Every controller is the same computed-torque impedance law on the *nominal*
 model plus a compensator; they differ only in the compensator:
@@ -25,7 +25,7 @@ a ``CtrlState`` of arrays; ``ImpedanceController`` is a handle on both.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -41,46 +41,55 @@ from common.control.fuzzy import (
     basis_state,
 )
 from common.control.impedance import (
-    IdealK,
     Impedance,
     ImpedanceParams,
-    ideal_coefficients,
-    ideal_step,
     impedance_command,
 )
+from common.control.pid import PidK, PidParams, pid_applied, pid_force, pid_hold, pid_params, pid_state
 from common.jit import kernel
-from common.layout import Layout
 from common.model.arm import Arm, ArmParams, ArmTerms, Mat2, Trig, Vec2, mat_times, terms_trig, transpose_times, trig
-
-CONTROLLERS = ("anfis-dob", "anfis", "dob", "rbf", "pid", "nominal")
 
 
 @dataclass(frozen=True)
-class PidParams:
-    """Task-space PID on the impedance error: gains (2,) [N/m, N/(m s), N s/m]."""
+class Controller:
+    """A controller: the impedance law on the nominal model, plus the compensators it names.
 
-    kp: tuple[float, float] = (200.0, 200.0)
-    ki: tuple[float, float] = (500.0, 500.0)
-    kd: tuple[float, float] = (20.0, 20.0)
-    integral_limit: float = 0.1
+    ``network``: the adaptive network's config section, ``"anfis"`` (normalized rules, the
+    paper's) or ``"rbf"`` (unnormalized, the baseline), or None; ``dob``: the disturbance
+    observer; ``pid``: the PID on the impedance error (``common.control.pid``)."""
 
-    def __post_init__(self) -> None:
-        for name in ("kp", "ki", "kd"):
-            if not all(v >= 0.0 for v in getattr(self, name)):
-                raise ValueError(f"{name}: gains must be >= 0, got {list(getattr(self, name))!r}")
-        if not self.integral_limit > 0.0:
-            raise ValueError(f"integral_limit: must be > 0 [m s], got {self.integral_limit!r}")
+    network: Literal["anfis", "rbf"] | None = None
+    dob: bool = False
+    pid: bool = False
+
+
+# Every controller by name, in the order ``teleop sim --controller all`` runs them.
+CONTROLLERS: dict[str, Controller] = {
+    "anfis-dob": Controller(network="anfis", dob=True),  # the paper's
+    "anfis": Controller(network="anfis"),  # ablation
+    "dob": Controller(dob=True),  # ablation
+    "rbf": Controller(network="rbf"),  # baseline
+    "pid": Controller(pid=True),  # baseline
+    "nominal": Controller(),  # no compensation: the ablations' reference
+}
+
+
+def controller(name: str) -> Controller:
+    """The controller called ``name``; a ValueError naming the known ones otherwise."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"controller: must be one of {', '.join(CONTROLLERS)}, got {name!r}")
+    return CONTROLLERS[name]
 
 
 @dataclass(frozen=True)
 class ControllerParams:
-    """Everything a side's controller is built from."""
+    """What one controller is built from: the target impedance and the parameters of the
+    compensators it uses (None for the others; ``Config.controller_params`` fills them)."""
 
     impedance: ImpedanceParams
-    anfis: AdaptiveParams
-    rbf: AdaptiveParams
-    dob: DobParams
-    pid: PidParams
+    network: AdaptiveParams | None = None
+    dob: DobParams | None = None
+    pid: PidParams | None = None
 
 
 class ControlOutput(NamedTuple):
@@ -92,19 +101,11 @@ class ControlOutput(NamedTuple):
     w_norm: float  # |W|_F of the adaptive network [N] (0 without one)
 
 
-class PidK(NamedTuple):
-    """PID gains (2,) each, the integral's limit [m s], dt [s] and the ideal response's coefficients."""
-
-    kp: Vec2
-    ki: Vec2
-    kd: Vec2
-    integral_limit: float
-    dt: float
-    ideal: IdealK
-
-
 class CtrlK(NamedTuple):
-    """The kernel view of one controller: the nominal model, the impedance, and which compensators."""
+    """The kernel view of one controller: the nominal model, the impedance, each compensator's
+    slot and whether it is in use. Every controller has every slot, unused ones empty
+    (``NO_NETWORK``, ``NO_DOB``, ``NO_PID``): one type for all, so that numba compiles the
+    offline loop and the side's tick once, not once per controller."""
 
     nominal: Arm
     imp: Impedance
@@ -120,18 +121,15 @@ class CtrlK(NamedTuple):
 
 
 class CtrlState(NamedTuple):
-    """The controller's memory: network rules, observer state, and ``pid`` (see its layout)."""
+    """The controller's memory: network rules, observer state, the PID's (``common.control.pid``)."""
 
     net: BasisState
     dob: np.ndarray
     pid: np.ndarray
 
 
-# Layout of CtrlState.pid: the PID's ideal response (started at the first tick) and
-# integral, and the last task force f_ext [N] (held over a missed period).
-PID = Layout(("has_ideal", 1), ("ideal_e", 2), ("ideal_de", 2), ("integral", 2), ("last_f", 2))
-HAS_IDEAL, IDEAL_E, IDEAL_DE, INTEGRAL, LAST_F = PID.at("has_ideal", "ideal_e", "ideal_de", "integral", "last_f")
-PID_STATE = PID.width
+# What fills an unused slot: defaults, never read (the kernels test has_net, has_dob, is_pid).
+NO_NETWORK, NO_DOB, NO_PID = AdaptiveParams(max_rules=1), DobParams(), PidParams()
 
 
 def controller_params(
@@ -139,20 +137,18 @@ def controller_params(
 ) -> tuple[CtrlK, CtrlState]:
     """Validate ``name`` and pack the controller's parameters and initial state; ``pd``:
     (stiffness [N m/rad], damping [N m s/rad]) of the pd-damping law, else the impedance law."""
-    if name not in CONTROLLERS:
-        raise ValueError(f"controller: must be one of {', '.join(CONTROLLERS)}, got {name!r}")
-    net_params = params.rbf if name == "rbf" else params.anfis
-    has_net = name in ("anfis-dob", "anfis", "rbf")
-    p = params.pid
-    pid = PidK(p.kp, p.ki, p.kd, p.integral_limit, dt, ideal_coefficients(params.impedance, dt))
+    c = controller(name)
+    for what, used, given in (("network", c.network, params.network), ("dob", c.dob, params.dob),
+                              ("pid", c.pid, params.pid)):  # fmt: skip
+        if bool(used) != (given is not None):
+            raise ValueError(f"controller {name!r}: {what} parameters {'missing' if used else 'given, but unused'}")
+    imp = params.impedance
+    net = params.network or NO_NETWORK
     kp, b = pd if pd is not None else (0.0, 0.0)
-    k = CtrlK(nominal.k, params.impedance.k, has_net, basis_params(net_params, params.impedance, dt, name != "rbf"),
-              name in ("anfis-dob", "dob"), dob_params(params.dob, dt), name == "pid", pid, pd is not None,
+    k = CtrlK(nominal.k, imp.k, c.network is not None, basis_params(net, imp, dt, c.network != "rbf"), c.dob,
+              dob_params(params.dob or NO_DOB, dt), c.pid, pid_params(params.pid or NO_PID, imp, dt), pd is not None,
               (kp, kp), (b, b))  # fmt: skip
-    st = CtrlState(
-        basis_state(net_params if has_net else AdaptiveParams(max_rules=1)), dob_state(), np.zeros(PID_STATE)
-    )
-    return k, st
+    return k, CtrlState(basis_state(net), dob_state(), pid_state())
 
 
 @kernel(inline=True)
@@ -168,36 +164,6 @@ def _solve_damped(a: Mat2, b: Vec2) -> Vec2:
     d2 = s0 * s3 - s1 * s1
     y = ((s3 * b[0] - s1 * b[1]) / d2, (s0 * b[1] - s1 * b[0]) / d2)
     return transpose_times(a, y)
-
-
-@kernel(inline=True)
-def _clamp(v: float, lim: float) -> float:
-    """min(lim, max(-lim, v)) with Python's semantics (NaN gives -lim)."""
-    m = v if v > -lim else -lim
-    return m if m < lim else lim
-
-
-@kernel(inline=True)
-def _pid(k: PidK, s: np.ndarray, e: Vec2, de: Vec2, f_ext: Vec2) -> Vec2:
-    """PID force on the impedance error e - e_ideal [N]."""
-    if s[HAS_IDEAL] == 0.0:
-        s[IDEAL_E], s[IDEAL_E + 1], s[IDEAL_DE], s[IDEAL_DE + 1] = e[0], e[1], de[0], de[1]
-        s[HAS_IDEAL] = 1.0
-    lim = k.integral_limit
-    err0, err1 = e[0] - s[IDEAL_E], e[1] - s[IDEAL_E + 1]
-    derr0, derr1 = de[0] - s[IDEAL_DE], de[1] - s[IDEAL_DE + 1]
-    s[INTEGRAL] = _clamp(s[INTEGRAL] + err0 * k.dt, lim)
-    s[INTEGRAL + 1] = _clamp(s[INTEGRAL + 1] + err1 * k.dt, lim)
-    out = (k.kp[0] * err0 + k.ki[0] * s[INTEGRAL] + k.kd[0] * derr0,
-           k.kp[1] * err1 + k.ki[1] * s[INTEGRAL + 1] + k.kd[1] * derr1)  # fmt: skip
-    _ideal_step(k, s, f_ext)
-    return out
-
-
-@kernel(inline=True)
-def _ideal_step(k: PidK, s: np.ndarray, f: Vec2) -> None:
-    ie, ide = ideal_step(k.ideal, (s[IDEAL_E], s[IDEAL_E + 1]), (s[IDEAL_DE], s[IDEAL_DE + 1]), f)
-    s[IDEAL_E], s[IDEAL_E + 1], s[IDEAL_DE], s[IDEAL_DE + 1] = ie[0], ie[1], ide[0], ide[1]
 
 
 @kernel(inline=True)
@@ -234,8 +200,9 @@ def control_update(
     if k.has_net:
         f_comp = basis_output(k.net, st.net, z)
         w_norm = basis_adapt(k.net, st.net, e, de)
-    elif k.is_pid:
-        f_comp = _pid(k.pid, st.pid, e, de, f_ext)
+    if k.is_pid:
+        f_pid = pid_force(k.pid, st.pid, e, de, f_ext)
+        f_comp = (f_comp[0] + f_pid[0], f_comp[1] + f_pid[1]) if k.has_net else f_pid
     if f_comp[0] != 0.0 or f_comp[1] != 0.0:
         jtc = transpose_times(j, f_comp)
         t0 -= jtc[0]
@@ -246,7 +213,7 @@ def control_update(
         t0 -= d_hat[0]
         t1 -= d_hat[1]
     tau = (t0, t1)
-    st.pid[LAST_F], st.pid[LAST_F + 1] = f_ext[0], f_ext[1]
+    pid_applied(st.pid, f_ext)
     if k.has_dob:
         dob_applied(st.dob, tau, j, f_ext)
     return ControlOutput(tau, d_hat, f_comp, w_norm), t
@@ -264,13 +231,11 @@ def control_hold(k: CtrlK, st: CtrlState, periods: int) -> None:
     """``periods`` control periods passed with the last torque held and no update."""
     if k.has_dob:
         dob_hold(st.dob, periods)
-    if st.pid[HAS_IDEAL] != 0.0:
-        for _ in range(periods):
-            _ideal_step(k.pid, st.pid, (st.pid[LAST_F], st.pid[LAST_F + 1]))
+    pid_hold(k.pid, st.pid, periods)
 
 
 class ImpedanceController:
-    """The impedance law of SPEC 4 with the compensator that ``name`` selects."""
+    """The impedance law with the compensators of the controller ``name``."""
 
     def __init__(self, name: str, nominal: ArmParams, params: ControllerParams, dt: float) -> None:
         self.k, self.st = controller_params(name, nominal, params, dt)

@@ -6,7 +6,7 @@ bilinear, zero- or first-order-hold transform, and back as ``ss2tf`` does), in
 the same operations and order, so the same bits: ``tests/test_discrete.py``
 compares every method with scipy's. Why not call scipy.signal: importing it
 imports ``scipy.stats``, which was 1.8-2.2 s of a real-time process's 3.5-5.5 s
-start-up on this 2-core VM (``python -X importtime -m slave ...``), for two
+start-up on a 2-core host (``python -X importtime -m slave ...``), for two
 2x2 filters.
 """
 

@@ -4,7 +4,7 @@ With momentum p = M_hat dq and dM/dt = C + C^T, the nominal model says
 dp/dt = tau + J^T f_ext + C_hat^T dq - G_hat + d, so the lumped disturbance
 (external d plus every model error) is estimated without an acceleration::
 
-    d_hat = sQ[p] - Q[tau + J^T f_ext + C_hat^T dq - G_hat]      (SPEC 4.5)
+    d_hat = sQ[p] - Q[tau + J^T f_ext + C_hat^T dq - G_hat]      (paper eqs. 8-10, momentum form)
 
 per joint, with Q1(s) = 1/((0.005 s + 1)(0.001 s + 1)) on joint 1 and
 Q2(s) = 1/((0.003 s + 1)(0.002 s + 1)) on joint 2. Q is discretized with

@@ -1,6 +1,6 @@
 """ANFIS (normalized Gaussian rules) and RBF (unnormalized) compensators.
 
-Paper eq. 6 and SPEC section 4.4: Gaussian memberships
+Paper eq. 6 and the adaptive law after its eq. 14: Gaussian memberships
 h_j = exp(-|z - a_j|^2 / (2 b^2)) on a 4-dimensional input z (``common.model.polymath.exp``,
 which vectorizes over the rules); ANFIS uses the
 normalized firing strengths Phi_j = h_j / sum(h), the RBF baseline uses h_j

@@ -1,4 +1,4 @@
-"""The target impedance H de2 + B de + K e = f_ext on e = x - x_d (SPEC section 4).
+"""The target impedance H de2 + B de + K e = f_ext on e = x - x_d (docs/model.md: the controllers).
 
 H, B, K are diagonal, so each task axis is an independent 2nd-order system.
 ``IdealResponse`` integrates it exactly under a zero-order-held force (the
@@ -47,7 +47,7 @@ class ImpedanceParams:
         return Impedance(self.H, self.B, self.K)
 
     def state_matrices(self) -> tuple[np.ndarray, np.ndarray]:
-        """A (4, 4) and Bm (4, 2) of E' = A E + Bm u with E = [e; de] (SPEC 4.4)."""
+        """A (4, 4) and Bm (4, 2) of E' = A E + Bm u with E = [e; de] (the adaptive law's error dynamics)."""
         hinv = np.diag([1.0 / h for h in self.H])
         a = np.zeros((4, 4))
         a[:2, 2:] = np.eye(2)

@@ -18,7 +18,7 @@ from common.model.arm import Vec2
 
 @dataclass(frozen=True)
 class PathParams:
-    """Desired task path x_d(t) (SPEC section 3; the paper prints none).
+    """Desired task path x_d(t) (the paper prints none: docs/model.md).
 
     ``circle``: radius [m] at angular rate omega [rad/s], counter-clockwise,
     starting at the arm's initial end-effector position; ``hold``: stay there.

@@ -1,4 +1,4 @@
-"""Planar 2-link arm with point masses at the link ends (SPEC section 2).
+"""Planar 2-link arm with point masses at the link ends (docs/model.md: the scenario).
 
 Everything is scalar arithmetic on tuples, compiled by ``common.jit.kernel``
 (and still plain Python without numba): on 2x2 matrices numpy's per-call

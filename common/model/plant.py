@@ -315,9 +315,7 @@ def plant_step_lanes(pk: PlantK, t: float, ys: np.ndarray, us: np.ndarray, live:
     Only the runs with ``live[b]`` count (B,): the others' columns may be overwritten.
 
     For a dry plant the runs are the innermost loop over branch-free arithmetic, which LLVM
-    spreads over SIMD lanes (measured: ~18 ns a run-step against ~230 ns one at a time on the
-    Zen 4 VM, 8 doubles a vector; ~110 ns on the Skylake-AVX512 Xeon VM, where LLVM prefers
-    4-wide vectors).
+    spreads over SIMD lanes (an order of magnitude less time a run-step than one at a time).
     Each run gets the bits of ``plant_step`` on its own: the same operations in the same order."""
     if pk.wet:
         for b in range(n):

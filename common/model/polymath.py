@@ -5,7 +5,7 @@ SIMD lanes. ``sincos`` is plain arithmetic instead: Cody-Waite reduction of
 x by the nearest multiple k of pi/2 (pi/2 in four parts, the first three of 33
 bits, so k pi/2 is exact for |k| < 2^20), fdlibm's minimax polynomials of sin and cos on
 [-pi/4, pi/4], and the quadrant picked by exact 0/1 arithmetic rather than a
-branch. So a loop over independent runs (``common.model.plant.rk4_lanes``)
+branch. So a loop over independent runs (``common.model.plant.plant_step_lanes``)
 vectorizes, and every run, one lane or many, compiled or not, gets the
 same bits.
 

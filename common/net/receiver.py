@@ -19,6 +19,7 @@ packet must not pass for a measurement).
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 
@@ -90,6 +91,12 @@ def rx_stats(rx: np.ndarray) -> dict[str, object]:
     return {"received": int(rx[RECEIVED]), "accepted": int(rx[ACCEPTED]), "rejected": dict(sorted(rejected.items()))}
 
 
+# ``Receiver`` runs the policy's own source as Python (numba keeps it as ``py_func``): for one
+# packet at a time that is cheaper than crossing into compiled code, and it needs nothing compiled
+# before a process's first packet arrives. The compiled loop inlines the very same functions.
+_sift, _take = getattr(sift, "py_func", sift), getattr(take, "py_func", take)
+
+
 class Receiver:
     """Keeps the newest valid packet of one kind from one run (``sift``, ``take``)."""
 
@@ -129,7 +136,7 @@ class Receiver:
             return False
         # seq as a float, as the compiled loop holds it: exact below 2**53, and a larger one
         # (only ever a hostile packet's) is refused as bad_seq or from_future first
-        verdict, sample = sift(rx, kind, tag, float(seq), sent, now, self.kind, self.run_tag, self.dt or 0.0,
+        verdict, sample = _sift(rx, kind, tag, float(seq), sent, now, self.kind, self.run_tag, self.dt or 0.0,
                                self.max_ahead, self.max_age)  # fmt: skip
         if verdict != NEWER:
             if sample:
@@ -141,7 +148,7 @@ class Receiver:
             rx[REJECTED + REJECT[err.reason]] += 1
             return False
         self.delay_log.append((seq, now - sent))
-        take(rx, float(seq), now)
+        _take(rx, float(seq), now)
         self._data, self._msg = data, None
         self.newest = (f, now)
         return True
@@ -155,9 +162,9 @@ class Receiver:
         return int(self.state[ACCEPTED])
 
     @property
-    def rejected(self) -> dict[str, int]:
-        """Rejections by reason (only the reasons that occurred)."""
-        return rx_stats(self.state)["rejected"]  # type: ignore[return-value]
+    def rejected(self) -> Counter[str]:
+        """Rejections by reason."""
+        return Counter(rx_stats(self.state)["rejected"])  # type: ignore[arg-type]
 
     @property
     def latest(self) -> StateMsg | None:

@@ -135,8 +135,8 @@ def freeze_heap() -> str:
     """Move every object alive now out of the garbage collector's reach (``gc.freeze``).
 
     Call once, after start-up and before a 1 kHz loop: a full collection of the
-    ~185k objects numba, Zenoh and Rerun leave behind takes ~65 ms on this
-    machine, and CPython starts one on its own whenever enough new objects
+    ~185k objects numba, Zenoh and Rerun leave behind takes tens of milliseconds on a
+    2-core host, and CPython starts one on its own whenever enough new objects
     survive. Frozen objects are never scanned again; the loop's own garbage is
     still collected (young generations, well under 1 ms).
     """

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from common.config import Config, ConfigError, apply, from_toml, parse_assignment
-from common.net.delays import DelayParams, Traces
+from common.config import Config, ConfigError, apply, assignments, from_toml
+from common.net.delays import Traces
 from common.net.link import LinkParams
 
 DIRECTIONS = ("m2s", "s2m")
@@ -35,7 +35,7 @@ def load(path: str | Path | None, sets: Sequence[str] = ()) -> Config:
             raise ConfigError(f"{p}: cannot read config: {err.strerror}") from None
         cfg = from_toml(text, str(p))
     try:
-        assignment = dict(parse_assignment(s) for s in sets)
+        assignment = assignments(sets)
     except ValueError as err:
         raise ConfigError(str(err)) from None
     cfg = apply(cfg, assignment)
@@ -56,11 +56,6 @@ def checked_trace(link: LinkParams, prefix: str) -> np.ndarray:
         return read_delay_trace(link.delay.trace_file)
     except ValueError as err:
         raise ConfigError(f"{prefix}.delay.trace_file: {err}") from None
-
-
-def trace_for(delay: DelayParams) -> np.ndarray | None:
-    """The recorded delays of a ``trace`` law (None for any other law), ValueError if unusable."""
-    return read_delay_trace(delay.trace_file) if delay.model == "trace" else None
 
 
 def read_delay_trace(path: str) -> np.ndarray:

@@ -10,7 +10,7 @@ Where the ``Recorder`` runs is the mode. ``relay`` (the three real-time
 processes): in a child process, ``python -m common.runtime.rerun_relay``, which the
 draining thread feeds through a pipe (one pickled list per period). The
 real-time process then never imports Rerun (~0.9 s of its start-up on the
-2 GHz Xeon VM), never runs Rerun's Python in its GIL, and never hosts Rerun's
+a slow 2-core host), never runs Rerun's Python in its GIL, and never hosts Rerun's
 threads, which would inherit its SCHED_FIFO priority and compete with the loop
 for the CPU. The child is not real-time, finishes on end of file, so a SIGKILLed
 process loses only what it had not yet handed over (at most one period and one

@@ -233,8 +233,8 @@ class SideProcess:
 
         Built in the slack after a tick's work, and cheap: built inside the tick it cost 1.1-1.3
         ms (the tick's own work is ~0.1 ms; numpy's percentile alone took ~0.2 ms a call), so
-        every status tick overran. Now ~0.2 ms (``common.runtime.stats.percentiles``, a ring buffer,
-        one ``json.dumps`` for the topic and the file; measured on the 2 GHz Xeon VM)."""
+        every status tick overran. Now ~0.2 ms (``common.quantiles.percentiles``, a ring buffer,
+        one ``json.dumps`` for the topic and the file)."""
         st = self.ticker.stats
         with self.rx_lock:
             rx = self.rx.stats()

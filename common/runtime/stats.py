@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from common.sim.quantiles import percentiles
+from common.quantiles import percentiles
 
 
 def summary(values: Sequence[float] | np.ndarray) -> dict[str, float | int | None]:

@@ -1,4 +1,4 @@
-"""Zenoh key expressions: the testbed's public interface (documented in the README).
+"""Zenoh key expressions: the testbed's public interface (documented in docs/processes.md).
 
 teleop/<run>/m2s/raw         master state -> channel          (codec v1 bytes)
 teleop/<run>/m2s/delayed     channel -> slave                 (the same bytes, delayed)

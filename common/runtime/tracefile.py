@@ -64,7 +64,7 @@ class Checkpoint:
     trailing blanks). Not ``stats.write_json``'s temporary file and rename: on
     ext4 a rename over an existing file (as a truncation to zero) makes the kernel
     allocate and write out the new file's data at once (``auto_da_alloc``), and
-    on this VM's non-preemptible kernel (``PREEMPT_NONE``) that write held off the
+    on a non-preemptible kernel (``PREEMPT_NONE``) that write held off the
     1 kHz loops a few milliseconds later, every second (measured: 5-7 of the 7-11
     skipped periods of a 30 s run fell in the 15 ticks after a status; none with
     the file left out). Overwriting blocks already allocated starts no such write.

@@ -21,8 +21,8 @@ import numpy as np
 
 from common.control.controller import ControllerParams
 from common.control.safety import RECOVERED_EVENT, TRIPPED_EVENT, Watchdog
+from common.coupling.base import COUPLING_STATE, CouplingParams, Remote, no_remote, remote_of, set_operator_input
 from common.coupling.scenario import DesiredPath
-from common.coupling.select import COUPLING_STATE, CouplingParams, Remote, no_remote, remote_of, set_operator_input
 from common.jit import entry, handle
 from common.model.arm import Vec2, elbow_position
 from common.net.codec import KIND_MASTER, KIND_SLAVE, N_FIELDS, Packet, StateMsg, encode, fields

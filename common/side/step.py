@@ -40,19 +40,17 @@ from common.control.safety import (
     limit,
     watchdog_update,
 )
-from common.coupling.scenario import DesiredPath
-from common.coupling.select import (
+from common.coupling.base import (
     COUPLING_STATE,
     CouplingK,
     CouplingParams,
     Remote,
     coupling_params,
     coupling_state,
-    force_source_error,
-    master_coupling,
     no_remote,
-    slave_coupling,
 )
+from common.coupling.scenario import DesiredPath
+from common.coupling.select import force_source_error, master_coupling, slave_coupling
 from common.jit import kernel
 from common.layout import Layout, get2, put2
 from common.model.arm import (

@@ -14,7 +14,6 @@ parts (``Side``, ``SimLink``, codec, ``Receiver``) one tick at a time.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -24,7 +23,7 @@ from common.build import channel_rngs, make_sides
 from common.config import Config
 from common.control.controller import CtrlState
 from common.control.fuzzy import BasisState
-from common.coupling.select import Remote, no_remote
+from common.coupling.base import Remote, no_remote
 from common.jit import kernel
 from common.layout import Layout
 from common.net.codec import F_T, FIELDS, N_FIELDS, run_tag
@@ -46,10 +45,8 @@ from common.net.receiver import (
     take,
 )
 from common.side.step import (
-    LOG_WIDTH,
     METRIC,
     METRIC_WIDTH,
-    TRACE,
     TRACE_WIDTH,
     SideK,
     SideState,
@@ -65,56 +62,7 @@ from common.side.step import (
 )
 from common.sim.lanelinks import M2S, S2M, Deliveries, links
 from common.sim.linkplan import CORRUPT_REASONS, Plan, plan
-
-
-def split_columns(
-    rows: np.ndarray, ref: np.ndarray | None = None, trace: np.ndarray | None = None
-) -> dict[str, np.ndarray]:
-    """Per-side log rows into named arrays (N,) or (N, w): ``rows`` (N, LOG_WIDTH) all
-    LOG_COLUMNS, or (N, METRIC_WIDTH) the metrics' columns, with TRACE_COLUMNS in ``trace``
-    (N, TRACE_WIDTH) or not at all (a sweep's runs). With ``ref`` (N, 4), the side's own
-    reference x_d (2) [m] and dx_d (2) [m/s] as well."""
-    if rows.shape[1] == LOG_WIDTH:
-        rows, trace = rows[:, :METRIC_WIDTH], rows[:, METRIC_WIDTH:]
-    elif rows.shape[1] != METRIC_WIDTH:
-        raise ValueError(f"split_columns: {rows.shape[1]} columns, not {LOG_WIDTH} or {METRIC_WIDTH}")
-    out = METRIC.views(rows)
-    if trace is not None:
-        out.update(TRACE.views(trace))
-    if ref is not None:
-        out.update(REF.views(ref))
-    return out
-
-
-REF = Layout(("xd", 2), ("dxd", 2))  # a side's own reference, as ``split_columns`` takes it
-
-
-@dataclass
-class SimResult:
-    """Everything one offline run logged. Arrays have one row per control tick."""
-
-    controller: str
-    seed: int
-    t: np.ndarray  # (N,) [s]
-    xd: np.ndarray  # (N, 2) [m]: the planned path x_d(t) (the master's reference)
-    dxd: np.ndarray  # (N, 2) [m/s]
-    # Each side's LOG_COLUMNS (METRIC_COLUMNS only, with ``simulate_lanes(trace=False)``), and its
-    # own reference "xd", "dxd" (the slave's: the delayed master's state under position-force).
-    master: dict[str, np.ndarray]
-    slave: dict[str, np.ndarray]
-    delays_m2s: np.ndarray  # (P, 2): send time [s], applied delay [s] of each packet not lost;
-    # read-only: the runs of a batch's seeds under other controllers may share them (``common.sim.lanelinks``)
-    delays_s2m: np.ndarray
-    channel: dict[str, dict[str, object]]
-    receivers: dict[str, dict[str, object]]
-    safety: dict[str, dict[str, object]]
-    diverged: bool
-    diverged_reason: str | None
-    steps: int
-
-
-LANES = 8  # runs advanced together by ``simulate_lanes``: one 8-wide SIMD vector of doubles
-
+from common.sim.result import KEEP_TICKS, LANES, SimResult, split_columns
 
 NO_TRACES: Traces = {}
 
@@ -153,7 +101,6 @@ def _channel_plans(
     return out
 
 
-KEEP_TICKS = 200_000  # the longest run whose plans and delay statistics are kept (200 s at 1 kHz)
 _kept_plans = lru_cache(maxsize=LANES)(_channel_plans)
 
 

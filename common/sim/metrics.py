@@ -1,4 +1,4 @@
-"""Tracking, force, observer and channel metrics of a run (SPEC section 6).
+"""Tracking, force, observer and channel metrics of a run (docs/metrics.md).
 
 All are RMS over the run's ticks of a Euclidean norm (units in the key):
 
@@ -47,11 +47,12 @@ from typing import Any
 import numpy as np
 
 from common.config import Config
+from common.control.controller import CONTROLLERS
 from common.control.impedance import ideal_error_trajectory
 from common.jit import kernel
 from common.net.delays import DelayParams
-from common.sim.lockstep import KEEP_TICKS, LANES, SimResult
-from common.sim.quantiles import sorted_percentiles
+from common.quantiles import sorted_percentiles
+from common.sim.result import KEEP_TICKS, LANES, SimResult
 from common.sim.transparency import transparency
 
 
@@ -162,7 +163,7 @@ def ks_sorted(ordered: np.ndarray, cdf: Callable[[np.ndarray], np.ndarray]) -> t
 def compute(cfg: Config, r: SimResult) -> dict[str, Any]:
     """The metrics dict of one run (JSON-ready: NaN becomes None)."""
     m, s = r.master, r.slave
-    has_dob = r.controller in ("anfis-dob", "dob")
+    has_dob = CONTROLLERS[r.controller].dob
     periods = tick_periods(r.t, cfg.sim.dt)  # one call for both sides: they share the ticks
     out: dict[str, Any] = {
         "slave_impedance_rmse_m": rms_norm(impedance_error(cfg, s, s["xd"], s["dxd"], periods)),

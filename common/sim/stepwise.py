@@ -20,7 +20,8 @@ from common.net.codec import KIND_MASTER, KIND_SLAVE, run_tag
 from common.net.delays import Traces, trace_of
 from common.net.receiver import Receiver
 from common.side.step import LOG_WIDTH, ROW_WIDTH, divergence_reason
-from common.sim.lockstep import NO_TRACES, SimResult, split_columns
+from common.sim.lockstep import NO_TRACES
+from common.sim.result import SimResult, split_columns
 from common.sim.simlink import SimLink
 
 

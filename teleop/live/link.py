@@ -25,7 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("link", help="get or change a running channel's link parameters",
                        description="Query teleop/<run>/channel/link on a running channel.")  # fmt: skip
     p.add_argument("--run-id", required=True, help="the run's id")
-    p.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
+    p.add_argument("--set", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
                    help="changes, e.g. m2s.loss=0.1 s2m.delay.mean=0.25 m2s.order='\"fifo\"'")  # fmt: skip
     add_zenoh_args(p, default_mode="client")
 

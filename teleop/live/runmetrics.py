@@ -19,8 +19,8 @@ from channel.fates import load_channel_trace
 from common.config import Config
 from common.runtime.sideloop import load_side_trace
 from common.runtime.stats import summary
-from common.sim.lockstep import SimResult, split_columns
 from common.sim.metrics import compute
+from common.sim.result import SimResult, split_columns
 
 
 def transport_extra_us(rx_seq: np.ndarray, rx_delay: np.ndarray, ch_seq: np.ndarray, ch_delay: np.ndarray) -> dict:

@@ -22,9 +22,11 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from common.config import Config, ConfigError, apply, from_dict, parse_assignment
+from common.config import Config, ConfigError, apply, assignments, from_dict
 from common.control.controller import CONTROLLERS
-from common.coupling.select import ARCHITECTURES, force_source_error, pd_warnings
+from common.coupling.base import ARCHITECTURES
+from common.coupling.pd_damping import pd_warnings
+from common.coupling.select import force_source_error
 from common.runtime.configfile import delay_traces
 from teleop.args import add_config_args
 
@@ -77,7 +79,7 @@ def main(cfg: Config | None, args: argparse.Namespace) -> int:
 
     try:
         archs, controllers = _lists(args)
-        base = cfg if cfg is not None else apply(from_dict(DEFAULT), dict(parse_assignment(x) for x in args.sets))
+        base = cfg if cfg is not None else apply(from_dict(DEFAULT), assignments(args.sets))
         delay_traces(base)
         if args.duration is not None:
             if not args.duration > 0:

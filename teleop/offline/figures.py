@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from common.config import Config
-from common.sim.lockstep import SimResult
 from common.sim.metrics import impedance_error
+from common.sim.result import SimResult
 
 COLORS = {"anfis-dob": "tab:blue", "anfis": "tab:cyan", "dob": "tab:purple", "rbf": "black",
           "pid": "tab:green", "nominal": "tab:gray"}  # fmt: skip

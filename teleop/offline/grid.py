@@ -33,7 +33,7 @@ def parse_values(spec: str, what: str) -> tuple[Any, ...]:
     spec = spec.strip()
     if not spec:
         raise ValueError(f"{what}: empty value list")
-    if spec.count(":") == 2:
+    if spec.count(":") == 2 and spec[0] not in "\"'":
         a, b, n = spec.split(":")
         try:
             lo, hi, k = float(a), float(b), int(n)

@@ -20,8 +20,8 @@ import rerun.blueprint as rrb
 from common.config import Config
 from common.model.arm import elbow_position
 from common.runtime.rerun_frames import APP_ID, VIEW_Y_RANGE, view_points
-from common.sim.lockstep import SimResult
 from common.sim.metrics import impedance_error
+from common.sim.result import SimResult
 
 ARM_HZ = 30.0
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -20,13 +21,12 @@ import numpy as np
 from common.config import Config, to_dict
 from common.control.controller import CONTROLLERS
 from common.runtime.configfile import delay_traces
-from common.sim.lockstep import SimResult, simulate
+from common.sim.lockstep import simulate
 from common.sim.metrics import compute, impedance_error
+from common.sim.result import SimResult
 from teleop.args import add_config_args, nonneg_int, positive_float
 
-# The order in which ``--controller all`` runs and the table lists them.
-ALL = ("anfis-dob", "anfis", "dob", "rbf", "pid", "nominal")
-assert set(ALL) == set(CONTROLLERS)
+ALL = tuple(CONTROLLERS)  # what ``--controller all`` runs, in the order the table lists them
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -38,9 +38,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument(
         "--controller",
-        choices=(*ALL, "all"),
         default="all",
-        help="controller on both sides; 'all' runs every one (default: all)",
+        metavar="NAME",
+        help=f"controller on both sides: one of {', '.join(ALL)}, a comma list, or all (default: all)",
     )
     s.add_argument(
         "--duration",
@@ -136,6 +136,11 @@ def main(
     if duration is not None:
         cfg = replace(cfg, sim=replace(cfg.sim, duration=duration))
     controllers = list(ALL) if controller == "all" else [c.strip() for c in controller.split(",") if c.strip()]
+    bad = [c for c in controllers if c not in ALL]
+    if bad or not controllers:
+        print(f"teleop sim: --controller: unknown {', '.join(bad) or 'none given'}; choose from {', '.join(ALL)} "
+              f"or all", file=sys.stderr)  # fmt: skip
+        return 2
     results, metrics = run_controllers(cfg, controllers, seed)
     out.mkdir(parents=True, exist_ok=True)
     doc = {"seed": seed, "config": to_dict(cfg), "results": metrics}

@@ -234,7 +234,7 @@ def execute(base: Config, axes: list[Axis], todo: list[Run], out: Path, args: ar
             progress: Progress) -> None:  # fmt: skip
     """Run ``todo`` on the chosen executor, in batches of one cell's seeds (grouped by ``groups``),
     saving each row as it arrives."""
-    from common.sim.lockstep import LANES
+    from common.sim.result import LANES
 
     work = groups(batches(todo, LANES))
     if args.executor == "dask":

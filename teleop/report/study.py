@@ -103,7 +103,7 @@ def _checked(run: SimRun) -> SimRun:
 
 
 def rank(architecture: str) -> int:
-    from common.coupling.select import ARCHITECTURES
+    from common.coupling.base import ARCHITECTURES
 
     return ARCHITECTURES.index(architecture) if architecture in ARCHITECTURES else len(ARCHITECTURES)
 

@@ -79,7 +79,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def probe_us() -> float:
-    """Time a fixed pure-Python workload (~1 ms on this machine) [us]: how fast the machine is now."""
+    """Time a fixed pure-Python workload (~1 ms on a current CPU) [us]: how fast the machine is now."""
     t = time.perf_counter()
     x = 0.0
     for i in range(20_000):
@@ -374,6 +374,7 @@ class Soak:
 
 def main(cfg: Config, args: argparse.Namespace) -> int:
     from teleop.soak import report as soakreport
+    from teleop.soak.invariants import judge
 
     # Each hostile put releases the GIL; with CPython's 5 ms switch interval, taking it back
     # from the supervisor's busy threads capped an injector at ~100 packets/s on a starved host.
@@ -425,7 +426,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
             soak.log.close()
         write_json(out / "soak_state.json", soak.state(interrupted))  # enough to judge again (--rejudge)
         merged = supervisor.merge_recordings(out, mode, arg) if mode != "off" else None
-        doc = soakreport.judge(soak.record(), slots, interrupted)
+        doc = judge(soak.record(), slots, interrupted)
         write_json(out / "soak.json", doc)
         soakreport.print_table(doc)
         print(f"wrote {out / 'soak.json'}" + (f" and {merged}" if merged else ""))

@@ -31,6 +31,7 @@ from typing import Any, Literal
 
 from common.config import ConfigError, build, to_dict, update_link
 from common.net.link import LinkParams
+from common.runtime.configfile import checked_trace
 
 FaultKind = Literal["kill", "hostile"]
 TARGETS: dict[str, tuple[str, ...]] = {"kill": ("channel", "slave", "master"), "hostile": ("slave", "master")}
@@ -48,7 +49,7 @@ class Bounds:
     of a burst (one queued behind another due at the same instant, as FIFO
     order, a rate limit or a duplicate make them, is released after it: that
     serialization is reported, not judged). The defaults are the real-time
-    targets of ``teleop run`` (README); slave_impedance_rmse_m: outside
+    targets of ``teleop run`` (docs/performance.md); slave_impedance_rmse_m: outside
     fault phases and ``recovery_s`` after them; rss_growth_mb: per process
     instance, from ``warmup_s`` after its start to its end (instances that live
     less than ``warmup_s + 10`` s are not judged); restart_s: a restarted
@@ -214,6 +215,8 @@ def _parse_phase(d: Any, key: str, base: dict[str, LinkParams]) -> Phase:
     for dr in ("m2s", "s2m"):
         changes = _merge(both, _table(d.get(dr, {}), f"{key}.{dr}"))
         link[dr] = update_link(base[dr], changes, f"{key}.{dr}")
+        if link[dr].delay.model == "trace":  # its file is read now, not when the phase begins
+            checked_trace(link[dr], f"{key}.{dr}")
     ramps = d.get("ramp", [])
     faults = d.get("fault", [])
     if not isinstance(ramps, list) or not isinstance(faults, list):
