@@ -37,6 +37,8 @@ import urllib.parse
 import urllib.request
 from pathlib import Path
 
+from teleop.live.supervisor import free_port, kill_group
+
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = REPO / "docs" / "img" / "live-run.png"
 
@@ -107,24 +109,6 @@ def record(duration: float, work: Path) -> Path:
     return rrd
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def stop(p: subprocess.Popen) -> None:
-    """Stop a child started in a session of its own, and all it spawned (the venv's ``rerun`` is a wrapper)."""
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(p.pid, signal.SIGTERM)
-    try:
-        p.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(p.pid, signal.SIGKILL)
-        p.wait()
-
-
 def answers(web: int, grpc: int) -> bool:
     """Whether the viewer's page is served on port ``web`` and its gRPC proxy listens on ``grpc``."""
     try:
@@ -145,7 +129,7 @@ def serve(rerun: str, rrd: Path, work: Path) -> tuple[subprocess.Popen, str]:
     deadline = time.monotonic() + 30
     while not answers(web, grpc):
         if p.poll() is not None or time.monotonic() > deadline:
-            stop(p)
+            kill_group(p)
             why = f"exited ({p.returncode})" if p.returncode is not None else "did not answer within 30 s"
             raise StepError(f"rerun --serve-web {why}; its output ends:\n{tail(log)}")
         time.sleep(0.2)
@@ -237,7 +221,7 @@ class Chromium:
         self.session = None  # Browser.close is a command to the browser, not to the page
         with contextlib.suppress(StepError, OSError):
             self.call("Browser.close", timeout=10)
-        stop(self.proc)
+        kill_group(self.proc)
         os.close(self._cmd_w)
         os.close(self._out_r)
 
@@ -314,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 png = screenshot(chromium, url, work, args.size, args.timeout)
             finally:
-                stop(viewer)
+                kill_group(viewer)
     except StepError as e:
         print(f"screenshot: {e}", file=sys.stderr)
         return 1
