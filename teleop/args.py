@@ -26,6 +26,12 @@ def nonneg_int(text: str) -> int:
     return v
 
 
+def add_quiet_arg(p: argparse.ArgumentParser) -> None:
+    """``--quiet``: no progress line on stderr while kernels compile (``common.runtime.compiling``)."""
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress line on stderr while the kernels compile (a cold cache)")  # fmt: skip
+
+
 def add_config_args(p: argparse.ArgumentParser, default_help: str = "the defaults of 'teleop config --dump'") -> None:
     """``--config FILE`` and ``--set KEY=VALUE ...`` (repeatable): the config, and one key at a time over it."""
     p.add_argument("--config", type=Path, default=None, metavar="FILE",

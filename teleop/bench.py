@@ -38,11 +38,13 @@ import math
 import os
 import platform
 import statistics
+import threading
 import time
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from functools import partial
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -55,11 +57,12 @@ from common.jit import entry
 from common.net.codec import fields
 from common.net.delays import Traces
 from common.runtime.configfile import delay_traces
-from common.side.step import LOG_WIDTH, ROW_WIDTH, SideK, SideState, log_views, side_advance, side_control
+from common.side.handle import Pair
+from common.side.step import LOG_WIDTH, ROW_WIDTH, log_views, side_advance, side_control
 from common.sim.lockstep import NO_TRACES, simulate, simulate_lanes
 from common.sim.result import LANES
 from common.sim.stepwise import simulate_stepwise
-from teleop.args import add_config_args, positive_float
+from teleop.args import add_config_args, add_quiet_arg, positive_float
 from teleop.hostinfo import host_facts
 from teleop.offline.sim import ALL
 
@@ -109,7 +112,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="S",
         help="how long each spawned side may take to tick, and runs (default: 8)",
     )
+    b.add_argument(
+        "--no-cold-start",
+        action="store_true",
+        help="skip the first-contact figures (teleop run's first tick and teleop sim --controller all, each with an "
+        "empty kernel cache and then warm: minutes on 2 cores)",
+    )
     add_config_args(b)
+    add_quiet_arg(b)
     b.add_argument("--json", action="store_true", help="print JSON instead of a table")  # fmt: skip
 
 
@@ -118,8 +128,8 @@ def _stats_us(ns: list[float] | np.ndarray) -> dict[str, float]:
 
 
 @entry
-def _side_ticks(kl: list[SideK], sl: list[SideState], k0: int, n: int, dt: float, log: np.ndarray) -> None:
-    k, st = kl[0], sl[0]
+def _side_ticks(h: Pair, k0: int, n: int, dt: float, log: np.ndarray) -> None:
+    k, st = h[0]
     metric, trace = log_views(log)  # once: every tick writes the same row
     for i in range(k0, k0 + n):
         t = i * dt
@@ -134,11 +144,11 @@ def kernel_costs(cfg: Config, controller: str, steps: int) -> dict[str, dict[str
     out = {}
     log = np.zeros(LOG_WIDTH)
     for side in make_sides(cfg, controller, 0):
-        _side_ticks(*side.handles, 0, 1, cfg.sim.dt, log)  # compiled before the clock starts
+        _side_ticks(side.handle, 0, 1, cfg.sim.dt, log)  # compiled before the clock starts
         chunks = []
         for c in range(max(1, steps // CHUNK)):
             a = time.perf_counter_ns()
-            _side_ticks(*side.handles, 1 + c * CHUNK, CHUNK, cfg.sim.dt, log)
+            _side_ticks(side.handle, 1 + c * CHUNK, CHUNK, cfg.sim.dt, log)
             chunks.append((time.perf_counter_ns() - a) / CHUNK)
         out[side.role] = _stats_us(chunks)
     return out
@@ -269,7 +279,6 @@ def startup_s(role: str, dt: float, rerun: bool = False, window: float = 8.0) ->
     import subprocess
     import sys
     import tempfile
-    from pathlib import Path
 
     from common.runtime.tracefile import read_trace, trace_path
 
@@ -298,6 +307,63 @@ def _startup(role: str, dt: float, repeats: int = 3, window: float = 8.0) -> dic
     return {"cold": cold, "warm": median(warm), "warm_rerun": median(rerun), "repeats": repeats}
 
 
+def command_start(argv: list[str], cache: Path, timeout: float = 1800.0) -> dict[str, Any]:
+    """``teleop ARGV`` run as a user runs it, with numba's cache in ``cache`` (an empty folder:
+    cold): its wall time [s], its peak RSS [MB] (the largest of the command and every process
+    it started), and for ``teleop run`` the time to the first tick [s] (the origin it announces;
+    both sides tick from there)."""
+    import re
+    import signal
+    import subprocess
+    import sys
+
+    env = {**os.environ, "TELEOP_NUMBA_CACHE": str(cache)}
+    t0 = time.monotonic()
+    proc = subprocess.Popen([sys.executable, "-m", "teleop", *argv], stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True, env=env)  # fmt: skip
+    first: float | None = None
+    timer = threading.Timer(timeout, proc.send_signal, (signal.SIGINT,))
+    timer.start()
+    try:
+        for line in proc.stdout or ():
+            m = re.search(r"origin in (-?[0-9.]+) s", line)
+            if m and first is None:
+                first = time.monotonic() + float(m.group(1)) - t0
+        _, status, usage = os.wait4(proc.pid, 0)  # the rusage of the command's whole tree
+    finally:
+        timer.cancel()
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    out: dict[str, Any] = {"wall_s": time.monotonic() - t0, "peak_rss_mb": usage.ru_maxrss / 1024,
+                           "ok": proc.returncode == 0}  # fmt: skip
+    if argv[0] == "run":
+        out["first_tick_s"] = first
+    return out
+
+
+FIRST_CONTACT = {  # what a new user runs first (the default config), as ``teleop`` arguments; OUT: a folder
+    "run": ["run", "--duration", "2", "--rerun", "off", "--quiet", "--out", "OUT"],
+    "sim_all": ["sim", "--controller", "all", "--duration", "20", "--no-figures", "--quiet", "--out", "OUT"],
+}
+
+
+def first_contact(fresh: bool = True, cache: Path | None = None) -> dict[str, dict[str, Any]]:
+    """Each FIRST_CONTACT command twice on one kernel cache: ``cold`` (an empty one, or ``cache``
+    as it is when not ``fresh``) and then ``warm``. Cold, a command compiles what it needs:
+    minutes on a 2-core machine."""
+    import tempfile
+
+    doc: dict[str, dict[str, Any]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, argv in FIRST_CONTACT.items():
+            kernels = Path(tmp, f"kernels-{name}") if fresh or cache is None else cache
+            runs = {}
+            for phase in ("cold", "warm"):
+                args = [str(Path(tmp, f"{name}-{phase}")) if a == "OUT" else a for a in argv]
+                runs[phase] = command_start(args, kernels)
+            doc[name] = {"argv": argv, **runs}
+    return doc
+
+
 def _step_costs(cfg: Config, c: str, steps: int) -> dict[str, Any]:
     return {"kernel": kernel_costs(cfg, c, steps), "process": step_costs(cfg, c, steps),
             "naive": naive_costs(cfg, c, min(steps, 2000))}  # fmt: skip
@@ -306,7 +372,6 @@ def _step_costs(cfg: Config, c: str, steps: int) -> dict[str, Any]:
 def _commit() -> str | None:
     """The checkout's commit (with ``+`` when it has local changes), or None outside a git checkout."""
     import subprocess
-    from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
     try:
@@ -322,10 +387,12 @@ def _commit() -> str | None:
 
 
 def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, sweep_runs: int = 192,
-         startup_repeats: int = 3, startup_window: float = 8.0) -> int:  # fmt: skip
+         startup_repeats: int = 3, startup_window: float = 8.0, quiet: bool = False,
+         cold_start: bool = True) -> int:  # fmt: skip
     from teleop.warm import warm
 
-    warm(cfg)
+    contact = first_contact() if cold_start else None  # first: its cold runs compile in processes of their own
+    warm(cfg, "all", "teleop bench", quiet)
     traces = delay_traces(cfg)
     doc: dict[str, Any] = {
         "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -346,6 +413,8 @@ def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, 
         },
         "startup_s": {r: _startup(r, cfg.sim.dt, startup_repeats, startup_window) for r in ("master", "slave")},
     }
+    if contact is not None:
+        doc["first_contact"] = contact
     if as_json:
         print(json.dumps(doc, indent=2))
         return 0
@@ -378,4 +447,12 @@ def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, 
         f = lambda x: "failed" if x is None else f"{x:.2f} s"  # noqa: E731
         print(f"start-up to the first tick, {role}: cold {f(v['cold'])}, warm {f(v['warm'])} (median of "
               f"{v['repeats']}; {f(v['warm_rerun'])} with its .rrd tee)")  # fmt: skip
+    for v in doc.get("first_contact", {}).values():
+        cells = []
+        for phase in ("cold", "warm"):
+            r = v[phase]
+            tick = f"first tick {r['first_tick_s']:.1f} s, " if r.get("first_tick_s") is not None else ""
+            cells.append(f"{phase} {tick}{r['wall_s']:.1f} s wall, peak {r['peak_rss_mb']:.0f} MB"
+                         f"{'' if r['ok'] else ' (FAILED)'}")  # fmt: skip
+        print(f"teleop {' '.join(v['argv'][:3])}...: " + "; ".join(cells))
     return 0

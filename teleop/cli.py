@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from teleop.args import add_config_args
+from teleop.args import add_config_args, add_quiet_arg
 
 # Commands that take a config (the others: report, router, link, secure)
 CONFIGURED = ("sim", "run", "soak", "sweep", "compare", "bench", "warm")
@@ -70,6 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
         "teleop run, soak, sweep and bench do this themselves before they start processes.",
     )
     add_config_args(w)
+    add_quiet_arg(w)
     from teleop import bench
 
     bench.add_parser(sub)
@@ -148,7 +149,9 @@ def _dispatch(cfg: object, args: argparse.Namespace) -> int:
     cmd = args.command
     if cmd == "sim":
         from teleop.offline import sim
+        from teleop.warm import warm
 
+        warm(cfg, "sim", "teleop sim", args.quiet)  # says what it is doing while the kernels compile
         return sim.main(cfg, args.controller, args.duration, args.seed, args.out, args.rrd, not args.no_figures)
     if cmd == "compare":
         from teleop.offline import compare
@@ -182,13 +185,14 @@ def _dispatch(cfg: object, args: argparse.Namespace) -> int:
         from common.jit import cache_dir
         from teleop.warm import warm
 
-        print(f"kernels ready in {warm(cfg):.1f} s (cache: {cache_dir()})")
+        print(f"kernels ready in {warm(cfg, 'all', 'teleop warm', args.quiet):.1f} s (cache: {cache_dir()})")
         return 0
     if cmd == "bench":
         from teleop import bench
 
         return bench.main(cfg, int(args.steps), args.duration, int(args.repeats), args.json, int(args.sweep_runs),
-                          int(args.startup_repeats), args.startup_window)  # fmt: skip
+                          int(args.startup_repeats), args.startup_window, args.quiet,
+                          not args.no_cold_start)  # fmt: skip
     raise AssertionError(cmd)
 
 

@@ -21,7 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.slow
 def test_bench_json_has_every_figure() -> None:
     r = subprocess.run([sys.executable, "-m", "teleop", "bench", "--json", "--steps", "200", "--duration", "1",
-                        "--repeats", "1", "--sweep-runs", "3", "--startup-repeats", "1", "--startup-window", "4"],
+                        "--repeats", "1", "--sweep-runs", "3", "--startup-repeats", "1", "--startup-window", "4",
+                        "--no-cold-start"],
                        cwd=ROOT, capture_output=True, text=True, timeout=300)  # fmt: skip
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
@@ -40,6 +41,27 @@ def test_bench_json_has_every_figure() -> None:
     for role in ("master", "slave"):
         assert 0 < doc["startup_s"][role]["warm"] < 4  # the process started and ticked within its window
         assert 0 < doc["startup_s"][role]["warm_rerun"] < 4  # also with Rerun and its .rrd tee
+    assert "first_contact" not in doc  # --no-cold-start
+
+
+@pytest.mark.live
+def test_command_start_times_the_first_tick_and_the_peak_rss(tmp_path: Path) -> None:
+    """The first-contact figures' measurement, on this session's warm kernel cache (a cold one
+    is the same code on an empty folder, minutes on 2 cores): a live run's first tick comes
+    after its start and before its end; the peak RSS is the tree's, more than Python's own."""
+    from common.jit import cache_dir
+    from teleop.bench import FIRST_CONTACT, command_start
+
+    argv = [str(tmp_path / "run") if a == "OUT" else a for a in FIRST_CONTACT["run"]]
+    r = command_start(argv, cache_dir())
+    assert r["ok"], r
+    assert 0 < r["first_tick_s"] < r["wall_s"] - 2.0, r  # 2 s of ticks after the first
+    assert (tmp_path / "run" / "run.json").exists()
+    assert 100 < r["peak_rss_mb"] < 4096, r
+    sim = command_start(["sim", "--controller", "pid", "--duration", "0.5", "--no-figures", "--quiet", "--out",
+                         str(tmp_path / "sim")], cache_dir())  # fmt: skip
+    assert sim["ok"] and "first_tick_s" not in sim and sim["wall_s"] > 0, sim
+    assert json.loads((tmp_path / "sim" / "metrics.json").read_text())["results"]["pid"]["steps"] == 500
 
 
 def test_the_naive_baseline_is_the_same_computation() -> None:

@@ -25,7 +25,7 @@ from common.coupling.base import COUPLING_STATE, CouplingParams, Remote, no_remo
 from common.coupling.scenario import DesiredPath
 from common.jit import entry, handle
 from common.model.arm import Vec2, elbow_position
-from common.net.codec import KIND_MASTER, KIND_SLAVE, N_FIELDS, Packet, StateMsg, encode, fields
+from common.net.codec import KIND_MASTER, KIND_SLAVE, N_FIELDS, Packet, StateMsg, fields
 from common.side.step import (
     COUPLING,
     DQ_LIMITED,
@@ -61,22 +61,23 @@ class Tick(NamedTuple):
     event: str | None = None  # "watchdog tripped: ..." / "watchdog recovered: ..." on a transition
 
 
-# Entry points for a caller outside compiled code: the parameters and the state
-# come in one-element lists (numba typed lists when compiled), which cross into
-# compiled code as one pointer each, where a nested NamedTuple costs ~25 us.
+# Entry points for a caller outside compiled code: the parameters and the state come as
+# one pair in a one-element list (a numba typed list when compiled), which crosses into
+# compiled code as one pointer, where a nested NamedTuple costs ~25 us. One list type for
+# every entry: numba compiles each list type's methods once (~7 s cold on 2 cores).
+Pair = list[tuple[SideK, SideState]]
 
 
 @entry
-def control_entry(
-    kl: list[SideK], sl: list[SideState], t: float, has: bool, r: Remote, r_t: float, at: float, log: np.ndarray
-) -> TickOut:
+def control_entry(h: Pair, t: float, has: bool, r: Remote, r_t: float, at: float, log: np.ndarray) -> TickOut:
+    k, st = h[0]
     metric, trace = log_views(log)
-    return side_control(kl[0], sl[0], t, has, r, r_t, at, metric, trace)
+    return side_control(k, st, t, has, r, r_t, at, metric, trace)
 
 
 @entry
 def step_entry(
-    h: list[tuple[SideK, SideState]], t: float, has: bool, f: np.ndarray, at: float, row: np.ndarray,
+    h: Pair, t: float, has: bool, f: np.ndarray, at: float, row: np.ndarray,
     tx: np.ndarray, vmax: float, emax: float,
 ) -> tuple[int, int]:  # fmt: skip
     k, st = h[0]
@@ -84,18 +85,15 @@ def step_entry(
 
 
 @entry
-def advance_entry(kl: list[SideK], sl: list[SideState]) -> None:
-    side_advance(kl[0], sl[0])
+def advance_entry(h: Pair) -> None:
+    k, st = h[0]
+    side_advance(k, st)
 
 
 @entry
-def hold_entry(kl: list[SideK], sl: list[SideState]) -> None:
-    side_hold(kl[0], sl[0])
-
-
-def handles(k: SideK, st: SideState) -> tuple[list[SideK], list[SideState]]:
-    """The one-element lists the entry points take (sharing ``st``'s arrays)."""
-    return handle(k), handle(st)
+def hold_entry(h: Pair) -> None:
+    k, st = h[0]
+    side_hold(k, st)
 
 
 NO_FIELDS = np.zeros(N_FIELDS)  # the fields ``side_step`` gets when there is no remote state
@@ -127,8 +125,7 @@ class Side:
         self.k, self.st = side_params(role, params, coupling, path, controller, ctrl, dt, substeps)
         self.watchdog = Watchdog(params.safety.watchdog_s, self.st.s[WATCHDOG:])
         self._log = np.zeros(LOG_WIDTH)
-        self.handles = handles(self.k, self.st)
-        self._pair = handle((self.k, self.st))  # one pointer for ``step_entry`` (~2 us a list to cross)
+        self.handle: Pair = handle((self.k, self.st))  # what the entry points take (sharing ``st``'s arrays)
         self.packet = Packet(self.kind, run_tag)  # the state ``step`` sends, written in place
 
     @property
@@ -158,7 +155,7 @@ class Side:
         else:
             has, r, r_t = True, remote_of(remote), remote.t
             at = remote.t if arrived is None else arrived
-        o = control_entry(*self.handles, t, has, r, r_t, at, self._log)
+        o = control_entry(self.handle, t, has, r, r_t, at, self._log)
         event = self.event_text(o.event)
         msg = StateMsg(self.kind, self.seq(t), t, o.q, o.dq, o.x, o.dx, o.ddx, o.f_meas, o.f_est, self.run_tag,
                        o.wave, o.energy)  # fmt: skip
@@ -175,7 +172,7 @@ class Side:
             f, at, has = NO_FIELDS, 0.0, False
         else:
             (f, at), has = newest, True
-        return step_entry(self._pair, t, has, f, at, row, self.packet.fields, max_joint_speed,  # type: ignore[no-any-return]
+        return step_entry(self.handle, t, has, f, at, row, self.packet.fields, max_joint_speed,  # type: ignore[no-any-return]
                           max_task_error)  # fmt: skip
 
     def seq(self, t: float) -> int:
@@ -209,12 +206,12 @@ class Side:
         deadline calls ``hold`` per missed period (the torque stays held, as
         on a real actuator) before it resumes control.
         """
-        advance_entry(*self.handles)
+        advance_entry(self.handle)
 
     def hold(self) -> None:
         """A missed period (real-time overrun): the plant moves on under the held
         torque and the controller is told, so its filters span the right time."""
-        hold_entry(*self.handles)
+        hold_entry(self.handle)
 
     def finite(self) -> bool:
         return all(math.isfinite(v) for v in self.y)
@@ -231,7 +228,9 @@ def prime(scratch: Side) -> None:
 
     A process does this before its clock starts (and again in the loop's own
     thread): numba loads each function from its cache at the first call,
-    milliseconds each, which must not land inside the 1 kHz loop.
+    milliseconds each, which must not land inside the 1 kHz loop. Only the loop's
+    own entry points: ``Side.control`` and ``Side.advance``, the two-call path of
+    tools and tests, compile (or load) at their first call.
     """
     dt = scratch.dt
     row = np.zeros(ROW_WIDTH)
@@ -240,6 +239,3 @@ def prime(scratch: Side) -> None:
     scratch.hold()
     scratch.step(2 * dt, (fields(sent), dt), row, 1.0, 1.0)
     elbow_position(scratch.k.plant.arm, scratch.y[:2])  # the Rerun arm strip
-    tick = scratch.control(3 * dt, None)  # the two-call path of tools and tests
-    scratch.advance()
-    encode(tick.msg)

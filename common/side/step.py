@@ -186,7 +186,11 @@ def side_params(
     return k, SideState(s, cs)
 
 
-@kernel(inline=True)
+# Called, not inlined (no ``inline=True``), by the live tick and by the offline loop alike:
+# inlined, its body (every controller and coupling) was compiled again into each caller,
+# ~40 s and ~1 GB more for the offline loop on a 2-core machine, against ~25 % of that
+# loop's run time for the call (measured with ``teleop bench``, docs/performance.md).
+@kernel
 def side_control(
     k: SideK, st: SideState, t: float, has_remote: bool, r: Remote, r_t: float, arrived: float, log: np.ndarray,
     trace: np.ndarray,

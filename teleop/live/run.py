@@ -117,7 +117,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
     for f in ("run.json", "session.json", "recording.rrd"):
         (out / f).unlink(missing_ok=True)
     config = write_config(out, cfg)
-    warm(cfg)  # compiled kernels into numba's cache before any child needs them
+    warm(cfg, "live", "teleop run", args.quiet)  # compiled kernels into numba's cache before any child needs them
     hub: subprocess.Popen | None = None
     keep_viewer = False
     try:

@@ -30,7 +30,7 @@ from common.config import Config, to_toml
 from common.control.controller import CONTROLLERS
 from common.runtime import topics
 from common.runtime.zsession import DEFAULT_RETRY
-from teleop.args import add_config_args
+from teleop.args import add_config_args, add_quiet_arg
 
 if TYPE_CHECKING:
     import zenoh
@@ -43,6 +43,7 @@ PREFIX = {"channel": "channel", "slave": "slave  ", "master": "master "}
 def add_launch_args(r: argparse.ArgumentParser) -> None:
     """Flags of every command that launches the three processes (teleop run, teleop soak)."""
     add_config_args(r)
+    add_quiet_arg(r)
     r.add_argument("--controller", choices=CONTROLLERS, default="anfis-dob", help="controller (default: anfis-dob)")
     r.add_argument("--seed", type=int, default=1, help="seed of the channel's delay draws (default: 1)")
     r.add_argument("--run-id", default=None, help="run id (default: generated)")

@@ -24,7 +24,7 @@ from common.runtime.configfile import delay_traces
 from common.sim.lockstep import simulate
 from common.sim.metrics import compute, impedance_error
 from common.sim.result import SimResult
-from teleop.args import add_config_args, nonneg_int, positive_float
+from teleop.args import add_config_args, add_quiet_arg, nonneg_int, positive_float
 
 ALL = tuple(CONTROLLERS)  # what ``--controller all`` runs, in the order the table lists them
 
@@ -56,6 +56,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--out", type=Path, default=Path("out"), metavar="DIR", help="output folder, created if missing (default: out)"
     )
     add_config_args(s)
+    add_quiet_arg(s)
     s.add_argument(
         "--rrd",
         type=Path,

@@ -37,6 +37,7 @@ from common.coupling.select import force_source_error
 from common.net.delays import Traces
 from common.runtime.configfile import delay_traces
 from common.runtime.stats import write_json
+from teleop.args import add_quiet_arg
 from teleop.offline.grid import Axis, Run, config_of, parse_values, runs
 from teleop.warm import warm
 
@@ -73,6 +74,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--executor", choices=("local", "dask"), default="local", help="local process pool or Dask")
     p.add_argument("--scheduler", default=None, metavar="ADDR", help="Dask scheduler address (with --executor dask)")
     p.add_argument("--fresh", action="store_true", help="discard the results already in DIR")
+    add_quiet_arg(p)
     p.add_argument("--no-figures", action="store_true", help="skip the figures")  # fmt: skip
 
 
@@ -342,9 +344,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
           f"{cfg.sim.duration:g} s each); {len(grid) - len(todo)} already done", flush=True)  # fmt: skip
     warm_s = 0.0
     if todo and args.executor == "local":
-        warm_s = warm(cfg)  # compiled once here; the forked workers inherit the machine code
-        if warm_s > 2.0:
-            print(f"teleop sweep: kernels compiled or loaded in {warm_s:.1f} s (cached for later runs)", flush=True)
+        warm_s = warm(cfg, "sim", "teleop sweep", args.quiet)  # compiled once here; the forked workers inherit it
     t0 = time.monotonic()
     try:
         execute(cfg, axes, todo, out, args, Progress(len(grid), len(grid) - len(todo)))

@@ -408,7 +408,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
             shutil.rmtree(p) if p.is_dir() else p.unlink()
     out.mkdir(parents=True, exist_ok=True)
     config = supervisor.write_config(out, cfg)
-    warm(cfg)  # compiled kernels into numba's cache before any child (or restarted child) needs them
+    warm(cfg, "live", "teleop soak", args.quiet)  # into numba's cache before any child (or a restarted one) needs it
     hub = None
     try:
         grpc_url = arg if mode == "connect" else None

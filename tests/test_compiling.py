@@ -1,0 +1,83 @@
+"""The progress line while numba compiles: shown for a real compile, silent for a cached one or with quiet."""
+
+from __future__ import annotations
+
+import io
+import time
+from dataclasses import replace
+
+import numba
+import pytest
+
+from common.config import Config
+from common.jit import python_mode
+from common.runtime.compiling import Compiling
+
+pytestmark = pytest.mark.skipif(python_mode(), reason="no numba: nothing compiles")
+
+
+def _compile_one(n: int) -> None:
+    """A function numba has not seen: each call of this helper compiles a new one."""
+    f = numba.njit(lambda x: x + n)
+    assert f(1) == 1 + n
+
+
+def test_a_compile_shows_its_stage_count_and_end() -> None:
+    out = io.StringIO()
+    with Compiling("teleop test", stream=out, after_s=0.0, every_s=0.0) as c:
+        c.stage("the tiny kernel", 1, 2)
+        _compile_one(1)
+        time.sleep(1.3)  # the line is written once a second
+        c.stage("another", 2, 2)
+        _compile_one(2)
+    text = out.getvalue()
+    assert c.compiled >= 2
+    assert "teleop test: compiling kernels [1/2 the tiny kernel]:" in text
+    assert "(once per install or edit of common/; cached after)" in text
+    last = text.strip().splitlines()[-1]
+    assert last.startswith(f"teleop test: {c.compiled} kernel functions compiled in ")
+    assert "cache: " in last
+
+
+def test_quiet_and_short_blocks_print_nothing() -> None:
+    out = io.StringIO()
+    with Compiling("teleop test", stream=out, quiet=True, after_s=0.0, every_s=0.0):
+        _compile_one(3)
+        time.sleep(1.2)
+    assert out.getvalue() == ""
+    with Compiling("teleop test", stream=out, after_s=30.0) as c:  # done before after_s: not worth a line
+        _compile_one(4)
+    assert c.compiled >= 1
+    assert out.getvalue() == ""
+
+
+def test_no_compile_no_line() -> None:
+    """A block that only calls compiled code (a warm cache) stays silent however long it takes."""
+    f = numba.njit(lambda x: 2 * x)
+    f(1)
+    out = io.StringIO()
+    with Compiling("teleop test", stream=out, after_s=0.0, every_s=0.0) as c:
+        f(2)
+        time.sleep(1.2)
+    assert c.compiled == 0
+    assert out.getvalue() == ""
+
+
+def test_warm_runs_only_what_the_command_needs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A live run's warm-up never builds the offline loop, an offline one never a side's tick."""
+    import teleop.warm as w
+
+    calls: list[str] = []
+    monkeypatch.setattr(w, "simulate", lambda *a, **k: calls.append("offline loop") or w.simulate_stepwise(*a, **k))
+    monkeypatch.setattr(w, "prime", lambda side: calls.append(f"prime {side.role}"))
+    w.warm(need="live", quiet=True)
+    assert calls == ["prime master", "prime slave"]
+    calls.clear()
+    w.warm(need="sim", quiet=True)
+    assert calls == ["offline loop"] * len(w.CONTROLLERS)
+    with pytest.raises(ValueError, match="need: one of live, sim, all"):
+        w.warm(need="everything")
+    calls.clear()
+    sensorless = replace(Config(), coupling=replace(Config().coupling, architecture="tdpa", force_source="estimated"))
+    w.warm(sensorless, need="sim", quiet=True)  # only the controllers with a DOB can run it
+    assert calls == ["offline loop"] * 2
