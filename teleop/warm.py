@@ -17,18 +17,25 @@ a side's start-up); ``compileall`` writes it explicitly, and an import only read
 from __future__ import annotations
 
 import compileall
+import multiprocessing
 import time
 from dataclasses import replace
+from multiprocessing.process import BaseProcess
 from pathlib import Path
+
+import numpy as np
 
 from common.build import make_sides
 from common.config import Config
 from common.control.controller import CONTROLLERS
 from common.coupling.select import force_source_error
+from common.jit import ENABLED
 from common.runtime.compiling import Compiling
 from common.runtime.configfile import delay_traces
-from common.side.handle import prime
+from common.side.handle import Side, prime
+from common.side.step import side_advance_lanes
 from common.sim.lockstep import simulate
+from common.sim.result import LANES
 from common.sim.stepwise import simulate_stepwise
 
 PACKAGES = ("common", "teleop", "master", "slave", "channel", "benchmarks")  # what the processes import
@@ -49,6 +56,28 @@ def write_bytecode(root: Path | None = None) -> bool:
 NEEDS = ("live", "sim", "all")
 
 
+def compile_control_elsewhere(scratch: Side) -> BaseProcess | None:
+    """Start compiling ``side_control`` (a side's controller tick, the largest kernel: about
+    half of what a live tick or the offline loop compiles) in a forked process, the same call
+    as ``Side.control``; None without numba. Both the live tick and the offline loop call that
+    one compiled function, and numba's cache hands it over: when this process's own kernels
+    reach their call, numba loads it from the cache instead of compiling it again, so join
+    the process first. A cold compile on two cores takes about half as long; a warm one
+    loses a fork."""
+    if not ENABLED:
+        return None
+    proc = multiprocessing.get_context("fork").Process(target=scratch.control, args=(scratch.dt, None), daemon=True)
+    proc.start()
+    return proc
+
+
+def compile_advance_lanes(scratch: Side) -> None:
+    """Compile (or load) ``side_advance_lanes``, the offline loop's other large part, with the
+    loop's argument types: a side's LANES state rows and scratch of ``common.sim.lockstep``."""
+    rows = np.stack([scratch.st.s] * LANES)
+    side_advance_lanes(scratch.k, rows, 0.0, np.zeros(LANES, dtype=bool), np.empty((4, LANES)), np.empty((2, LANES)))
+
+
 def warm(cfg: Config | None = None, need: str = "all", who: str = "teleop warm", quiet: bool = False) -> float:
     """Write the bytecode and run the compiled paths of ``need`` (one of NEEDS) once on ``cfg``
     (default config); the wall time [s]. ``who``: the command, for the progress line on stderr
@@ -64,19 +93,34 @@ def warm(cfg: Config | None = None, need: str = "all", who: str = "teleop warm",
     usable = [n for n in CONTROLLERS if not force_source_error(c.coupling, n)]  # the ones this coupling can run
     first = usable[0]
 
+    sides = make_sides(c, first, 0)
+    scratch = make_sides(c, first, 0)[1]
+
+    def parts() -> None:  # what does not call side_control, while another process compiles it
+        if need != "sim":
+            scratch.advance()  # side_advance
+            scratch.hold()
+        if need != "live":
+            compile_advance_lanes(scratch)
+
     def live() -> None:
-        compute(short, simulate_stepwise(short, first, seed=0, traces=delay_traces(c)))  # Side.step, the metrics
-        for side in make_sides(c, first, 0):
+        for side in sides:
             prime(side)
+        compute(short, simulate_stepwise(short, first, seed=0, traces=delay_traces(c)))  # the metrics
 
     def offline() -> None:
         for name in usable:  # one compiled loop serves them all: the rest are calls
             compute(short, simulate(short, name, seed=0, traces=delay_traces(c)))
 
-    stages = {"live": [("a side's tick", live)], "sim": [("the offline loop", offline)]}
-    todo = stages[need] if need != "all" else stages["live"] + stages["sim"]
+    todo = [("the parts, in two processes", parts)]
+    todo += [("a side's tick", live)] if need != "sim" else []
+    todo += [("the offline loop", offline)] if need != "live" else []
+    other = compile_control_elsewhere(scratch)  # forked before Compiling starts its thread
     with Compiling(who, quiet=quiet) as progress:
         for i, (label, run) in enumerate(todo, 1):
             progress.stage(label, i, len(todo))
             run()
+            if other is not None:
+                other.join()  # before anything here calls side_control
+                other = None
     return time.perf_counter() - t0

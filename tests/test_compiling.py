@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import io
+import os
+import subprocess
+import sys
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numba
 import pytest
@@ -13,6 +17,7 @@ from common.config import Config
 from common.jit import python_mode
 from common.runtime.compiling import Compiling
 
+ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.skipif(python_mode(), reason="no numba: nothing compiles")
 
 
@@ -81,3 +86,37 @@ def test_warm_runs_only_what_the_command_needs(monkeypatch: pytest.MonkeyPatch) 
     sensorless = replace(Config(), coupling=replace(Config().coupling, architecture="tdpa", force_source="estimated"))
     w.warm(sensorless, need="sim", quiet=True)  # only the controllers with a DOB can run it
     assert calls == ["offline loop"] * 2
+
+
+HANDOVER = """
+import sys
+from numba.core import event
+from common.config import Config
+from teleop.warm import warm
+
+names = []
+
+class Names(event.Listener):
+    def on_start(self, e):
+        names.append(e.data["dispatcher"].py_func.__name__)
+
+    def on_end(self, e):
+        pass
+
+event.register("numba:compile", Names())
+warm(Config(), need=sys.argv[1], quiet=True)
+print(" ".join(names))
+"""
+
+
+@pytest.mark.slow
+def test_side_control_compiles_in_another_process_and_is_handed_over(tmp_path: Path) -> None:
+    """A cold live warm-up: ``side_control`` is compiled by the forked process only, and this
+    one loads it from the cache (a signature that differed would compile it here again)."""
+    env = {**os.environ, "TELEOP_NUMBA_CACHE": str(tmp_path / "kernels")}
+    r = subprocess.run([sys.executable, "-c", HANDOVER, "live"], cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=900)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    here = r.stdout.split()
+    assert "side_advance" in here and "side_step" in here  # compiled cold, here
+    assert "side_control" not in here

@@ -144,8 +144,12 @@ SIDE_STATE = STATE.width
 @kernel(inline=True)
 def log_views(row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The METRIC_COLUMNS (METRIC_WIDTH,) and TRACE_COLUMNS (TRACE_WIDTH,) views of a row
-    of LOG_COLUMNS, ``row`` (LOG_WIDTH,) or longer: ``side_control``'s ``log`` and ``trace``."""
-    return row[:METRIC_WIDTH], row[METRIC_WIDTH:LOG_WIDTH]
+    of LOG_COLUMNS, ``row`` (LOG_WIDTH,) or longer: ``side_control``'s ``log`` and ``trace``.
+
+    The step of 1 is for numba: a slice with a step has its "any layout" type, the type of
+    the offline loop's log columns (a column of its (lanes, width, ticks) logs), so the live
+    tick and the offline loop call one compiled ``side_control``, not two (~15 s each cold)."""
+    return row[0:METRIC_WIDTH:1], row[METRIC_WIDTH:LOG_WIDTH:1]
 
 
 class TickOut(NamedTuple):

@@ -244,9 +244,11 @@ def _run(km: SideK, ks: SideK, L: Lanes, n: int, dt: float, vmax: float, emax: f
     """The lockstep loop of LANES independent runs of one config: the control ticks one run
     at a time, the plants' advance over all runs at once (``side_advance_lanes``).
 
-    A real loop over the runs, each run's state a view of its rows, so that the two control
-    ticks (``side_control``, with the sides' big parameter tuples) are inlined once each:
-    called, they took the tuples by value (measured: 150 ns a side-tick of 340-480).
+    A real loop over the runs, each run's state a view of its rows. The two control ticks
+    call ``side_control``, the one compiled function the live tick calls too: inlined, it
+    was faster (the call takes the sides' big parameter tuples by value: 150 ns a side-tick
+    of 340-480, measured) but compiled again here, doubling this loop's cold compile time
+    and memory (docs/performance.md).
 
     Without the zero checks of its divisions (measured: ~1.5 % of the loop). No divisor
     inlined here can be zero: det M > 0 of an arm (``solve``; ``ArmParams``' bounds keep it
