@@ -285,9 +285,11 @@ class ChannelProcess:
                     publish_status(status, self.io, self.checkpoint, self._status())
 
             def should_stop() -> bool:
-                # Outlive the sides by 1 s so that their last packets are still delivered.
+                # Outlive the sides by up to 1 s so that their last packets are still delivered,
+                # but not once both have gone: nobody is left to deliver to.
                 t = self.now()
-                return self.stop.is_set() or (args.duration is not None and t > args.duration + 1.0)
+                over = args.duration is not None and t > args.duration
+                return self.stop.is_set() or (over and (t > args.duration + 1.0 or not self.present))
 
             end = args.duration if args.duration is not None else float("inf")
             loop = ReleaseLoop(self.now, self.fate, publish, args.spin_us * 1e-6, released, idle, end)

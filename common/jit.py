@@ -82,7 +82,9 @@ if ENABLED:
     numba_config.SLP_VECTORIZE = 1
 
 
-def kernel(fn: F | None = None, *, divide_unchecked: bool = False, inline: bool = False) -> Any:
+def kernel(
+    fn: F | None = None, *, divide_unchecked: bool = False, inline: bool = False, machine_inline: bool = False
+) -> Any:
     """Compile ``fn`` with numba (nopython, cached, GIL released, no reference counting)
     when enabled. A kernel never allocates: every array it touches is owned by its
     caller, so numba's atomic reference counts on them (``NRT_incref``/``decref`` on
@@ -95,15 +97,24 @@ def kernel(fn: F | None = None, *, divide_unchecked: bool = False, inline: bool 
     zero; as plain Python they would still raise.
 
     ``@kernel(inline=True)``: inlined into every compiled caller (numba's
-    ``inline="always"``): LLVM does not inline across numba's functions, and a
-    loop over SIMD lanes vectorizes only if its whole body is in view."""
+    ``inline="always"``): LLVM does not inline across numba's functions by itself, and
+    a loop over SIMD lanes vectorizes only if its whole body is in view. numba inlines
+    its own IR, so it types and lowers the function again at every call site.
+
+    ``@kernel(machine_inline=True)``: compiled once as a function of its own, whose LLVM
+    code is then inlined into each compiled caller (numba's ``forceinline``, LLVM's
+    ``alwaysinline``): the run time of an inlined call at the compile cost of a call. For
+    a large function called from a few places (``side_control``: measured, the offline
+    loop as fast as with ``inline=True``, compiled in half the time and a third of the
+    memory)."""
     if fn is None:
-        return lambda f: kernel(f, divide_unchecked=divide_unchecked, inline=inline)
+        return lambda f: kernel(f, divide_unchecked=divide_unchecked, inline=inline, machine_inline=machine_inline)
     if not ENABLED:
         return fn
     model = "numpy" if divide_unchecked else "python"
     how = "always" if inline else "never"
-    return numba.njit(cache=True, nogil=True, _nrt=False, error_model=model, inline=how)(fn)
+    return numba.njit(cache=True, nogil=True, _nrt=False, error_model=model, inline=how,
+                      forceinline=machine_inline)(fn)  # fmt: skip
 
 
 def entry(fn: F) -> F:

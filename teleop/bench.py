@@ -275,24 +275,47 @@ def startup_s(role: str, dt: float, rerun: bool = False, window: float = 8.0) ->
     """Seconds from spawning a side process to its first tick (origin = spawn time); None
     when it did not tick within the ``window`` [s] it was given. ``rerun``: with its .rrd tee file
     (its Rerun relay started: it imports Rerun beside the side), as in ``teleop run``;
-    else ``--no-rerun``."""
+    else ``--no-rerun``. The process is stopped (SIGTERM) once its first tick is on disk."""
+    import signal
     import subprocess
     import sys
     import tempfile
 
-    from common.runtime.tracefile import read_trace, trace_path
+    from common.runtime.tracefile import trace_path
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.time()
         argv = [sys.executable, "-m", role, "--mode", "peer", "--no-multicast-scouting",
                 *(() if rerun else ("--no-rerun",)), "--t0", repr(t0), "--duration", repr(window),
                 "--out", tmp]  # fmt: skip
-        r = subprocess.run(argv, capture_output=True, timeout=60)
         path = trace_path(Path(tmp), role, "ticks")
-        if r.returncode != 0 or not path.exists():
-            return None
+        proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        first = None
+        deadline = time.monotonic() + window + 60
+        while first is None and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+            first = _first_tick(path)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)  # the first tick is all this measures
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        if first is None and proc.returncode == 0:
+            first = _first_tick(path)  # ticked only in its last batch
+        return None if first is None else first * dt
+
+
+def _first_tick(path: Path) -> int | None:
+    """The first tick index in a side's ticks trace, None if none is on disk yet (nor a whole header)."""
+    from common.runtime.tracefile import read_trace
+
+    try:
         k = read_trace(path)["k"]
-        return float(k[0]) * dt if len(k) else None
+    except (OSError, ValueError):
+        return None
+    return int(k[0]) if len(k) else None
 
 
 def _startup(role: str, dt: float, repeats: int = 3, window: float = 8.0) -> dict[str, float | None]:
@@ -308,10 +331,11 @@ def _startup(role: str, dt: float, repeats: int = 3, window: float = 8.0) -> dic
 
 
 def command_start(argv: list[str], cache: Path, timeout: float = 1800.0) -> dict[str, Any]:
-    """``teleop ARGV`` run as a user runs it, with numba's cache in ``cache`` (an empty folder:
-    cold): its wall time [s], its peak RSS [MB] (the largest of the command and every process
-    it started), and for ``teleop run`` the time to the first tick [s] (the origin it announces;
-    both sides tick from there)."""
+    """``teleop ARGV`` run as a user runs it, with ``cache`` as its ``TELEOP_NUMBA_CACHE`` (the
+    folder of the kernels' ``numba-<hash>`` folders; an empty one: cold): its wall time [s],
+    its peak RSS [MB] (the largest of the command and every process it started), and for
+    ``teleop run`` the time to the first tick [s] (the origin it announces; both sides tick
+    from there)."""
     import re
     import signal
     import subprocess

@@ -47,19 +47,20 @@ def test_bench_json_has_every_figure() -> None:
 @pytest.mark.live
 def test_command_start_times_the_first_tick_and_the_peak_rss(tmp_path: Path) -> None:
     """The first-contact figures' measurement, on this session's warm kernel cache (a cold one
-    is the same code on an empty folder, minutes on 2 cores): a live run's first tick comes
+    is the same code on an empty folder, half a minute on 2 cores): a live run's first tick comes
     after its start and before its end; the peak RSS is the tree's, more than Python's own."""
     from common.jit import cache_dir
     from teleop.bench import FIRST_CONTACT, command_start
 
+    warm_cache = cache_dir().parent  # what TELEOP_NUMBA_CACHE names: the folder of numba-<hash>
     argv = [str(tmp_path / "run") if a == "OUT" else a for a in FIRST_CONTACT["run"]]
-    r = command_start(argv, cache_dir())
+    r = command_start(argv, warm_cache)
     assert r["ok"], r
     assert 0 < r["first_tick_s"] < r["wall_s"] - 2.0, r  # 2 s of ticks after the first
     assert (tmp_path / "run" / "run.json").exists()
     assert 100 < r["peak_rss_mb"] < 4096, r
     sim = command_start(["sim", "--controller", "pid", "--duration", "0.5", "--no-figures", "--quiet", "--out",
-                         str(tmp_path / "sim")], cache_dir())  # fmt: skip
+                         str(tmp_path / "sim")], warm_cache)  # fmt: skip
     assert sim["ok"] and "first_tick_s" not in sim and sim["wall_s"] > 0, sim
     assert json.loads((tmp_path / "sim" / "metrics.json").read_text())["results"]["pid"]["steps"] == 500
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -51,6 +52,7 @@ def test_strangers_cannot_drive_the_slave_while_the_secured_run_goes_on(keys: Pa
                             stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
         line = proc.stdout.readline()
+        connected = time.monotonic()
         assert "connected at tls/localhost:" in line, line + (proc.stderr.read() if proc.poll() is not None else "")
         info = json.loads((out / "session.json").read_text())
         endpoint, run = info["zenoh_endpoint"], info["run_id"]
@@ -79,6 +81,8 @@ def test_strangers_cannot_drive_the_slave_while_the_secured_run_goes_on(keys: Pa
             assert any(r.ok is not None for r in replies)
         finally:
             s.close()
+        time.sleep(max(0.0, connected + 6.0 - time.monotonic()))  # enough of a run to account for
+        proc.send_signal(signal.SIGTERM)  # a clean stop: every file written, exit 0
         proc.communicate(timeout=90)
     finally:
         if proc.poll() is None:
@@ -89,7 +93,9 @@ def test_strangers_cannot_drive_the_slave_while_the_secured_run_goes_on(keys: Pa
     acc = doc["accounting"]["m2s"]
     # the slave received exactly what the channel delivered: not one of the 600 forged packets
     assert acc["unaccounted"] == {"channel": 0, "channel_to_receiver": 0, "receiver": 0}
-    assert acc["channel_in"] == acc["published"]  # nor did the forged raw packets reach the channel
+    # nor did the 300 forged raw packets reach the channel (that would make this negative); the
+    # stop leaves at most the packet or two the master was sending as the channel closed
+    assert 0 <= acc["lost_before_channel"] <= 2, acc
     assert doc["processes"]["slave"]["packets"]["accepted"] > 500
 
 

@@ -190,11 +190,12 @@ def side_params(
     return k, SideState(s, cs)
 
 
-# Called, not inlined (no ``inline=True``), by the live tick and by the offline loop alike:
-# inlined, its body (every controller and coupling) was compiled again into each caller,
-# ~40 s and ~1 GB more for the offline loop on a 2-core machine, against ~25 % of that
-# loop's run time for the call (measured with ``teleop bench``, docs/performance.md).
-@kernel
+# Compiled once for the live tick and the offline loop alike, and inlined as machine code:
+# inlined by numba (``inline=True``), its body (every controller and coupling) was compiled
+# again into each caller, ~30 s and ~0.9 GB more for the offline loop on a 2-core machine;
+# merely called, it cost that loop ~30 % of its run time (the call passes the side's
+# parameter tuples by value).
+@kernel(machine_inline=True)
 def side_control(
     k: SideK, st: SideState, t: float, has_remote: bool, r: Remote, r_t: float, arrived: float, log: np.ndarray,
     trace: np.ndarray,

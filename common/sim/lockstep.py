@@ -245,10 +245,9 @@ def _run(km: SideK, ks: SideK, L: Lanes, n: int, dt: float, vmax: float, emax: f
     at a time, the plants' advance over all runs at once (``side_advance_lanes``).
 
     A real loop over the runs, each run's state a view of its rows. The two control ticks
-    call ``side_control``, the one compiled function the live tick calls too: inlined, it
-    was faster (the call takes the sides' big parameter tuples by value: 150 ns a side-tick
-    of 340-480, measured) but compiled again here, doubling this loop's cold compile time
-    and memory (docs/performance.md).
+    are ``side_control``, compiled once for this loop and the live tick, and inlined here
+    as machine code: a call would take the sides' big parameter tuples by value (150 ns a
+    side-tick of 340-480, measured).
 
     Without the zero checks of its divisions (measured: ~1.5 % of the loop). No divisor
     inlined here can be zero: det M > 0 of an arm (``solve``; ``ArmParams``' bounds keep it
