@@ -17,6 +17,7 @@ a side's start-up); ``compileall`` writes it explicitly, and an import only read
 from __future__ import annotations
 
 import compileall
+import contextlib
 import multiprocessing
 import time
 from dataclasses import replace
@@ -29,7 +30,7 @@ from common.build import make_sides
 from common.config import Config
 from common.control.controller import CONTROLLERS
 from common.coupling.select import force_source_error
-from common.jit import ENABLED
+from common.jit import ENABLED, cache_dir
 from common.runtime.compiling import Compiling
 from common.runtime.configfile import delay_traces
 from common.side.handle import Side, prime
@@ -88,6 +89,8 @@ def warm(cfg: Config | None = None, need: str = "all", who: str = "teleop warm",
         raise ValueError(f"need: one of {', '.join(NEEDS)}, got {need!r}")
     t0 = time.perf_counter()
     write_bytecode()
+    if any(p.exists() for p in (done_marker(need), done_marker("all"))):
+        return time.perf_counter() - t0  # nothing to compile: each kernel loads at its first call
     c = cfg or Config()
     short = replace(c, sim=replace(c.sim, duration=10 * c.sim.dt))
     usable = [n for n in CONTROLLERS if not force_source_error(c.coupling, n)]  # the ones this coupling can run
@@ -123,4 +126,22 @@ def warm(cfg: Config | None = None, need: str = "all", who: str = "teleop warm",
             if other is not None:
                 other.join()  # before anything here calls side_control
                 other = None
+    if ENABLED:
+        with contextlib.suppress(OSError):  # a read-only cache: the next command loads again
+            done_marker(need).touch()
     return time.perf_counter() - t0
+
+
+def done_marker(need: str) -> Path:
+    """The file that says ``warm(need)`` ran to its end on this cache, for this source of the
+    core (the cache folder's hash), numba, Python and CPU (the keys of numba's own entries)."""
+    import platform
+    import sys
+
+    tag = "nojit"
+    if ENABLED:
+        import llvmlite.binding as llvm
+        import numba
+
+        tag = f"numba{numba.__version__}-py{sys.version_info[0]}{sys.version_info[1]}-{llvm.get_host_cpu_name()}"
+    return cache_dir() / f"warm-{need}-{tag}-{platform.machine()}.done"

@@ -148,7 +148,7 @@ def test_the_architecture_runs_live_as_three_processes(tmp_path: Path, architect
     )
     from_toml(cfg.read_text())  # valid
     out = tmp_path / "run"
-    r = subprocess.run([*TELEOP, "run", "--duration", "5", "--config", str(cfg), "--rerun", "off", "--out", str(out)],
+    r = subprocess.run([*TELEOP, "run", "--duration", "3", "--config", str(cfg), "--rerun", "off", "--out", str(out)],
                        cwd=ROOT, capture_output=True, text=True, timeout=180)  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
     m, s = load_side_trace(out, "master"), load_side_trace(out, "slave")

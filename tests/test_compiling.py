@@ -68,10 +68,13 @@ def test_no_compile_no_line() -> None:
     assert out.getvalue() == ""
 
 
-def test_warm_runs_only_what_the_command_needs(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A live run's warm-up never builds the offline loop, an offline one never a side's tick."""
+def test_warm_runs_only_what_the_command_needs(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """A live run's warm-up never builds the offline loop, an offline one never a side's tick;
+    once done, it is not done again on the same cache."""
     import teleop.warm as w
 
+    monkeypatch.setenv("TELEOP_NUMBA_CACHE", str(tmp_path))  # where the done markers go (numba's cache stays)
+    (tmp_path / w.cache_dir().name).mkdir()
     calls: list[str] = []
     monkeypatch.setattr(w, "simulate", lambda *a, **k: calls.append("offline loop") or w.simulate_stepwise(*a, **k))
     monkeypatch.setattr(w, "prime", lambda side: calls.append(f"prime {side.role}"))
@@ -84,8 +87,18 @@ def test_warm_runs_only_what_the_command_needs(monkeypatch: pytest.MonkeyPatch) 
         w.warm(need="everything")
     calls.clear()
     sensorless = replace(Config(), coupling=replace(Config().coupling, architecture="tdpa", force_source="estimated"))
+    w.done_marker("sim").unlink()
     w.warm(sensorless, need="sim", quiet=True)  # only the controllers with a DOB can run it
     assert calls == ["offline loop"] * 2
+    calls.clear()
+    w.warm(need="live", quiet=True)
+    w.warm(need="sim", quiet=True)
+    assert calls == []  # both done on this cache
+    w.done_marker("live").unlink()
+    w.done_marker("all").touch()  # what `teleop warm` leaves: every need is done
+    w.warm(need="live", quiet=True)
+    assert calls == []
+    assert w.done_marker("live").name.startswith("warm-live-numba" + numba.__version__)
 
 
 HANDOVER = """

@@ -82,8 +82,9 @@ RUNS = [("paper", c) for c in ("anfis-dob", "anfis", "dob", "rbf", "pid", "nomin
 ]  # fmt: skip
 
 
-def _run_all(sim=simulate) -> dict[tuple[str, str], SimResult]:
-    return {(case, c): sim(from_dict(CASES[case]), c, seed=7) for case, c in RUNS}
+def _run_all(sim=simulate, part: int = 0, parts: int = 1) -> dict[tuple[str, str], SimResult]:
+    """Every run of RUNS, or the ``part``-th of ``parts`` interleaved shares of them."""
+    return {(case, c): sim(from_dict(CASES[case]), c, seed=7) for case, c in RUNS[part::parts]}
 
 
 def _assert_same(a: SimResult, b: SimResult, what: str) -> None:
@@ -136,15 +137,21 @@ def test_the_ring_of_sent_states_is_large_enough_and_its_size_matters(case: str,
 @pytest.mark.slow
 @pytest.mark.skipif(jit.python_mode(), reason="numba is off: nothing to compare against")
 def test_compiled_kernels_are_bit_identical_to_the_same_source_run_as_python(tmp_path: Path) -> None:
-    out = tmp_path / "python.pkl"
     script = (
         "import pickle, sys; sys.path.insert(0, sys.argv[2]); from tests.test_kernels import _run_all; "
-        "pickle.dump(_run_all(), open(sys.argv[1], 'wb'))"
+        "pickle.dump(_run_all(part=int(sys.argv[3]), parts=int(sys.argv[4])), open(sys.argv[1], 'wb'))"
     )
     env = {**os.environ, "TELEOP_JIT": "0"}
-    subprocess.run([sys.executable, "-c", script, str(out), str(ROOT)], check=True, env=env, timeout=600)
-    with out.open("rb") as f:
-        python = pickle.load(f)
+    parts = max(1, min(4, os.cpu_count() or 1))  # the Python runs take ~25 s in one process
+    outs = [tmp_path / f"python-{i}.pkl" for i in range(parts)]
+    procs = [subprocess.Popen([sys.executable, "-c", script, str(o), str(ROOT), str(i), str(parts)], env=env)
+             for i, o in enumerate(outs)]  # fmt: skip
+    assert [p.wait(timeout=600) for p in procs] == [0] * parts
+    python: dict[tuple[str, str], SimResult] = {}
+    for o in outs:
+        with o.open("rb") as f:
+            python.update(pickle.load(f))
+    assert python.keys() == set(RUNS)
     compiled = _run_all()
     for key in RUNS:
         _assert_same(python[key], compiled[key], f"{key} python vs compiled")

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import json
 import os
 import signal
@@ -165,6 +166,9 @@ def _run_children(cfg: Config, args: argparse.Namespace, out: Path, run_id: str,
         else:
             for name in ("slave", "master"):
                 children.append(Child(name, launch.argv(name, out), out))
+            # What the metrics at the end import (scipy.stats: ~1.3 s), while the children start
+            # up rather than after the run.
+            threading.Thread(target=importlib.import_module, args=("scipy.stats",), daemon=True).start()
             pids = {c.name: c.proc.pid for c in children} | {"supervisor": os.getpid()}
             write_json(out / "session.json", {"run_id": run_id, "zenoh_endpoint": endpoint, "pids": pids})
             t0, failure = wait_connected(launch, args.connect_timeout, children, interrupted)
