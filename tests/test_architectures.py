@@ -246,16 +246,19 @@ def test_the_pd_damping_gain_condition_is_checked_at_start_up(tmp_path: Path) ->
         "slow": ("[channel.s2m.delay]\nmean = 0.3\n", "channel.s2m: delays reach 0.34 s"),
         "good": ("", None),
     }
-    for name, (extra, expect) in cases.items():
+    procs = {}
+    for name, (extra, _) in cases.items():  # the four commands side by side
         f = tmp_path / f"{name}.toml"
         head = '[coupling]\narchitecture = "pd-damping"\n'
         f.write_text(head + extra)
-        r = subprocess.run([*TELEOP, "sim", "--config", str(f), "--controller", "pid", "--duration", "0.2",
-                            "--no-figures", "--out", str(tmp_path / name)], cwd=ROOT, capture_output=True,
-                           text=True, timeout=120)  # fmt: skip
-        assert r.returncode == 0, r.stderr
-        warned = [line for line in r.stderr.splitlines() if line.startswith("teleop: warning:")]
-        assert (expect is None and not warned) or any(expect in w for w in warned), (name, r.stderr)
+        procs[name] = subprocess.Popen([*TELEOP, "sim", "--config", str(f), "--controller", "pid", "--duration",
+                                        "0.2", "--no-figures", "--out", str(tmp_path / name)], cwd=ROOT,
+                                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    for name, (_, expect) in cases.items():
+        _, err = procs[name].communicate(timeout=120)
+        assert procs[name].returncode == 0, err
+        warned = [line for line in err.splitlines() if line.startswith("teleop: warning:")]
+        assert (expect is None and not warned) or any(expect in w for w in warned), (name, err)
 
 
 def test_force_sensorless_slave_reflects_its_dob_estimate() -> None:

@@ -123,13 +123,19 @@ print(" ".join(names))
 
 
 @pytest.mark.slow
-def test_side_control_compiles_in_another_process_and_is_handed_over(tmp_path: Path) -> None:
-    """A cold live warm-up: ``side_control`` is compiled by the forked process only, and this
-    one loads it from the cache (a signature that differed would compile it here again)."""
-    env = {**os.environ, "TELEOP_NUMBA_CACHE": str(tmp_path / "kernels")}
-    r = subprocess.run([sys.executable, "-c", HANDOVER, "live"], cwd=ROOT, env=env, capture_output=True, text=True,
-                       timeout=900)  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    here = r.stdout.split()
+def test_side_control_compiles_in_another_process_and_is_handed_over(
+    compiled_kernels: list[str], tmp_path: Path
+) -> None:
+    """A cold warm-up: ``side_control`` is compiled by the forked process only, and this one
+    loads it from the cache for the live tick and the offline loop (a signature that differed
+    would compile it here again). The session's own warm-up shows it when it was cold (a fresh
+    clone, CI); on a warm cache, a live warm-up on an empty one does."""
+    here = compiled_kernels
+    if not here:
+        env = {**os.environ, "TELEOP_NUMBA_CACHE": str(tmp_path / "kernels")}
+        r = subprocess.run([sys.executable, "-c", HANDOVER, "live"], cwd=ROOT, env=env, capture_output=True,
+                           text=True, timeout=900)  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        here = r.stdout.split()
     assert "side_advance" in here and "side_step" in here  # compiled cold, here
     assert "side_control" not in here

@@ -225,6 +225,8 @@ def test_the_link_is_changed_while_running(tmp_path: Path) -> None:
         assert json.loads(r.stdout)["m2s"]["loss"] == 1.0
         bad = subprocess.run([*link, "--set", "m2s.limit=-3"], cwd=ROOT, capture_output=True, text=True, timeout=30)
         assert bad.returncode == 1 and "channel.m2s.limit" in bad.stdout
+        time.sleep(3.0)  # seconds of the changed link, then a clean stop (the duration is the upper bound)
+        proc.send_signal(signal.SIGTERM)
         proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -238,8 +240,9 @@ def test_the_link_is_changed_while_running(tmp_path: Path) -> None:
     # every packet that reached the channel after the change is dropped for loss (timed from the
     # channel's own note, not from our sleep; 5 ms for the note to be taken after the change)
     fates = read_trace(trace_path(tmp_path, "channel", "m2s"))
-    after = np.asarray(fates["arrival_s"]) > t_change + 5e-3
-    assert after.sum() > 0.5 * (duration - t_change) / 1e-3, (t_change, after.sum())
+    arrival = np.asarray(fates["arrival_s"])
+    after = arrival > t_change + 5e-3
+    assert after.sum() > 0.5 * (arrival.max() - t_change) / 1e-3 > 1000, (t_change, arrival.max(), after.sum())
     assert (np.asarray(fates["cause"])[after] == CAUSES.index("loss")).all()
     assert ch["m2s"]["dropped"]["loss"] >= after.sum()
     assert ch["s2m"]["delay_s"]["p99"] > 0.18  # the later delays come from the new mean

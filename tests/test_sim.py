@@ -86,15 +86,17 @@ def test_papers_claim_anfis_dob_beats_the_baselines(paper_runs: dict[str, list[f
 def test_sim_command_writes_everything_and_repeats_exactly(tmp_path: Path) -> None:
     from rerun.chunk import RrdReader
 
-    def run(out: Path) -> subprocess.CompletedProcess:
-        return subprocess.run(
+    def start(out: Path) -> subprocess.Popen:
+        return subprocess.Popen(
             [sys.executable, "-m", "teleop", "sim", "--controller", "all", "--duration", "1.5", "--seed", "3",
              "--out", str(out), "--rrd", str(out / "run.rrd")],
-            cwd=ROOT, capture_output=True, text=True, check=True,
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
 
-    r1 = run(tmp_path / "a")
-    run(tmp_path / "b")
+    runs = [start(tmp_path / "a"), start(tmp_path / "b")]  # side by side: one command each
+    done = [p.communicate(timeout=300) for p in runs]
+    assert [p.returncode for p in runs] == [0, 0], [err[-2000:] for _, err in done]
+    r1 = subprocess.CompletedProcess(runs[0].args, 0, *done[0])
     for name in ("anfis-dob", "anfis", "dob", "rbf", "pid", "nominal"):
         assert any(line.startswith(name + " ") for line in r1.stdout.splitlines()), r1.stdout
     m1 = json.loads((tmp_path / "a" / "metrics.json").read_text())
