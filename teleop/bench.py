@@ -416,7 +416,7 @@ def main(cfg: Config, steps: int, duration: float, repeats: int, as_json: bool, 
     from teleop.warm import warm
 
     contact = first_contact() if cold_start else None  # first: its cold runs compile in processes of their own
-    warm(cfg, "all", "teleop bench", quiet)
+    warm(cfg, "all", "teleop bench", quiet, here=True)  # loaded here: the sweep runner's workers fork from it
     traces = delay_traces(cfg)
     doc: dict[str, Any] = {
         "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

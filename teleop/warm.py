@@ -79,17 +79,22 @@ def compile_advance_lanes(scratch: Side) -> None:
     side_advance_lanes(scratch.k, rows, 0.0, np.zeros(LANES, dtype=bool), np.empty((4, LANES)), np.empty((2, LANES)))
 
 
-def warm(cfg: Config | None = None, need: str = "all", who: str = "teleop warm", quiet: bool = False) -> float:
+def warm(
+    cfg: Config | None = None, need: str = "all", who: str = "teleop warm", quiet: bool = False, here: bool = False
+) -> float:
     """Write the bytecode and run the compiled paths of ``need`` (one of NEEDS) once on ``cfg``
-    (default config); the wall time [s]. ``who``: the command, for the progress line on stderr
-    while numba compiles (none with ``quiet``)."""
+    (default config), unless done before on this cache; the wall time [s]. ``who``: the
+    command, for the progress line on stderr while numba compiles (none with ``quiet``).
+    ``here``: and have them loaded in this process even then (with what the metrics import),
+    for a parent whose forked workers should inherit them rather than each load its own."""
     from common.sim.metrics import compute
 
     if need not in NEEDS:
         raise ValueError(f"need: one of {', '.join(NEEDS)}, got {need!r}")
     t0 = time.perf_counter()
     write_bytecode()
-    if any(p.exists() for p in (done_marker(need), done_marker("all"))):
+    done = any(p.exists() for p in (done_marker(need), done_marker("all")))
+    if done and not here:
         return time.perf_counter() - t0  # nothing to compile: each kernel loads at its first call
     c = cfg or Config()
     short = replace(c, sim=replace(c.sim, duration=10 * c.sim.dt))
@@ -115,6 +120,9 @@ def warm(cfg: Config | None = None, need: str = "all", who: str = "teleop warm",
         for name in usable:  # one compiled loop serves them all: the rest are calls
             compute(short, simulate(short, name, seed=0, traces=delay_traces(c)))
 
+    if done:  # load only: what a worker runs
+        (offline if need != "live" else live)()
+        return time.perf_counter() - t0
     todo = [("the parts, in two processes", parts)]
     todo += [("a side's tick", live)] if need != "sim" else []
     todo += [("the offline loop", offline)] if need != "live" else []

@@ -344,7 +344,7 @@ def main(cfg: Config, args: argparse.Namespace) -> int:
           f"{cfg.sim.duration:g} s each); {len(grid) - len(todo)} already done", flush=True)  # fmt: skip
     warm_s = 0.0
     if todo and args.executor == "local":
-        warm_s = warm(cfg, "sim", "teleop sweep", args.quiet)  # compiled once here; the forked workers inherit it
+        warm_s = warm(cfg, "sim", "teleop sweep", args.quiet, here=True)  # the forked workers inherit it
     t0 = time.monotonic()
     try:
         execute(cfg, axes, todo, out, args, Progress(len(grid), len(grid) - len(todo)))
