@@ -58,7 +58,7 @@ def test_the_general_rk4_gives_the_dry_one_bits_on_a_dry_plant() -> None:
         assert rk4_general(pk, 0.3, y, sc, u, 1e-3) == rk4_dry(pk.dyn, y, sc, u, 1e-3)
 
 
-WET = WaterParams(enabled=True, drag_linear=1.0, current_velocity=(0.1, 0))
+WET = WaterParams(enabled=True, drag_linear=1.0, current_velocity=(0.1, 0.0))  # floats: the types a config gives
 
 
 @pytest.mark.slow

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -142,24 +143,21 @@ def test_a_bad_profile_stops_the_soak_before_anything_starts(tmp_path: Path) -> 
     assert time.monotonic() - t < 20 and not (tmp_path / "o").exists()
 
 
-def test_a_soak_fails_on_a_violated_bound_and_on_an_unexpected_death(tmp_path: Path) -> None:
-    short = tmp_path / "short.toml"
-    short.write_text("[[phase]]\nname = 'short'\nduration_s = 6\n")
-    r = subprocess.run([*TELEOP, "soak", "--profile", str(short), "--rerun", "off", "--out", str(tmp_path / "a")],
-                       cwd=ROOT, capture_output=True, text=True, timeout=200)  # fmt: skip
-    first = json.loads((tmp_path / "a" / "soak.json").read_text())
-    assert r.returncode in (0, 1) and first["phases"][0]["slave_impedance_rmse_m"] < 0.005
-    # the same files judged again against an impossible tracking bound must fail, naming it
+def test_a_soak_fails_on_a_violated_bound_and_on_an_unexpected_death(default_soak, tmp_path: Path) -> None:
+    # the default soak's files, judged again against an impossible tracking bound, must fail, naming it
+    first = json.loads((default_soak[0] / "soak.json").read_text())
+    assert first["phases"][0]["slave_impedance_rmse_m"] < 0.005
     strict = tmp_path / "strict.toml"  # its phase list is ignored: only its bounds count
     strict.write_text("[bounds]\nslave_impedance_rmse_m = 1e-9\n[[phase]]\nname = 'other'\nduration_s = 99\n")
-    (tmp_path / "a").rename(tmp_path / "moved")  # the judge finds the files where they are now
+    shutil.copytree(default_soak[0], tmp_path / "moved")  # the judge finds the files where they are now
     r = subprocess.run([*TELEOP, "soak", "--rejudge", str(tmp_path / "moved"), "--profile", str(strict)], cwd=ROOT,
                        capture_output=True, text=True, timeout=200)  # fmt: skip
     doc = json.loads((tmp_path / "moved" / "soak.json").read_text())
-    assert [p["name"] for p in doc["phases"]] == ["short"]
+    assert [p["name"] for p in doc["phases"]] == [p["name"] for p in first["phases"]]
     assert r.returncode == 1 and doc["verdict"] == "fail", r.stderr
     assert any("slave impedance RMSE" in v for v in doc["violations"]), doc["violations"]
-    assert doc["phases"][0]["slave_impedance_rmse_m"] == first["phases"][0]["slave_impedance_rmse_m"]
+    for judged, ran in zip(doc["phases"], first["phases"]):
+        assert judged["slave_impedance_rmse_m"] == ran["slave_impedance_rmse_m"]
 
     long = tmp_path / "long.toml"
     long.write_text("[[phase]]\nname = 'long'\nduration_s = 60\n")
