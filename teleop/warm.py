@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common.build import make_sides
+from common.build import make_side, make_sides
 from common.config import Config
 from common.control.controller import CONTROLLERS
 from common.coupling.select import force_source_error
@@ -102,7 +102,7 @@ def warm(
     first = usable[0]
 
     sides = make_sides(c, first, 0)
-    scratch = make_sides(c, first, 0)[1]
+    scratch = make_side(c, "slave", first, 0)  # for the parts: a side no run uses
 
     def parts() -> None:  # what does not call side_control, while another process compiles it
         if need != "sim":

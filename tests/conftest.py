@@ -19,29 +19,12 @@ def compiled_kernels() -> list[str]:
     """Compile the kernels (or load them from numba's cache) before any test starts
     a process, so that no process compiles on its first tick: the names of the functions
     this process compiled (none on a warm cache)."""
-    from common.jit import python_mode
+    from common.runtime.compiling import Compiling
     from teleop.warm import warm
 
-    names: list[str] = []
-    if python_mode():
+    with Compiling("tests", quiet=True) as compiling:
         warm()
-        return names
-    from numba.core import event
-
-    class Names(event.Listener):
-        def on_start(self, e: event.Event) -> None:
-            names.append(e.data["dispatcher"].py_func.__name__)
-
-        def on_end(self, e: event.Event) -> None:
-            pass
-
-    listener = Names()
-    event.register("numba:compile", listener)
-    try:
-        warm()
-    finally:
-        event.unregister("numba:compile", listener)
-    return names
+    return compiling.names
 
 
 @pytest.fixture

@@ -103,22 +103,13 @@ def test_warm_runs_only_what_the_command_needs(monkeypatch: pytest.MonkeyPatch, 
 
 HANDOVER = """
 import sys
-from numba.core import event
 from common.config import Config
+from common.runtime.compiling import Compiling
 from teleop.warm import warm
 
-names = []
-
-class Names(event.Listener):
-    def on_start(self, e):
-        names.append(e.data["dispatcher"].py_func.__name__)
-
-    def on_end(self, e):
-        pass
-
-event.register("numba:compile", Names())
-warm(Config(), need=sys.argv[1], quiet=True)
-print(" ".join(names))
+with Compiling("test", quiet=True) as compiling:
+    warm(Config(), need=sys.argv[1], quiet=True)
+print(" ".join(compiling.names))
 """
 
 

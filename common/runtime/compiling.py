@@ -1,13 +1,14 @@
 """A progress line on stderr while numba compiles the core's kernels.
 
 A cold cache (a fresh install, or the first run after an edit of ``common/``,
-``common.jit``) means a minute or more of compiling before a command's real
-work. ``Compiling`` says so instead of staying silent: from ``after_s`` on,
+``common.jit``) means half a minute of compiling on two cores before a command's
+real work. ``Compiling`` says so instead of staying silent: from ``after_s`` on,
 which stage of the command's list it is in, how many functions numba has
 compiled so far and for how long, rewritten in place on a terminal and one
 line every ``every_s`` seconds in a log. It listens to numba's own compile
 events (``numba.core.event``), which fire only for a real compile: loading
-from the cache stays quiet. Without numba, or with ``quiet``, it prints nothing.
+from the cache stays quiet. Without numba, or with ``quiet``, it prints nothing;
+``names`` lists what was compiled either way (with numba).
 """
 
 from __future__ import annotations
@@ -31,14 +32,16 @@ else:  # pragma: no cover - numba is a dependency
 
 
 class _Counter(Listener):  # type: ignore[misc]
-    """Counts the functions numba compiles (nested compiles included)."""
+    """Counts the functions numba compiles (nested compiles included), and names them."""
 
     def __init__(self) -> None:
         self.started = 0
         self.finished = 0
+        self.names: list[str] = []
 
     def on_start(self, event: Any) -> None:
         self.started += 1
+        self.names.append(event.data["dispatcher"].py_func.__name__)
 
     def on_end(self, event: Any) -> None:
         self.finished += 1
@@ -79,6 +82,11 @@ class Compiling:
         """Functions numba compiled so far inside this block."""
         return self.counter.finished
 
+    @property
+    def names(self) -> list[str]:
+        """The Python names of the functions numba began to compile inside this block, in order."""
+        return self.counter.names
+
     def line(self, now: float) -> str:
         i, n = self.at
         where = f" [{i}/{n} {self.label}]" if n else ""
@@ -87,9 +95,10 @@ class Compiling:
 
     def __enter__(self) -> Compiling:
         self._t0 = time.monotonic()
+        if ENABLED:
+            numba_event.register("numba:compile", self.counter)
         if self.quiet:
             return self
-        numba_event.register("numba:compile", self.counter)
         self._thread = threading.Thread(target=self._report, name="compile-progress", daemon=True)
         self._thread.start()
         return self
@@ -116,12 +125,13 @@ class Compiling:
             pass
 
     def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        if ENABLED:
+            numba_event.unregister("numba:compile", self.counter)
         if self.quiet:
             return
         self._done.set()
         if self._thread is not None:
             self._thread.join()
-        numba_event.unregister("numba:compile", self.counter)
         if self.shown:
             took = time.monotonic() - self._t0
             end = "\r\x1b[K" if self._tty else ""
